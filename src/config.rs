@@ -1,0 +1,169 @@
+//! Configuration files: TOML through serde, unknown keys rejected, values checked.
+//!
+//! A file may pull another in with `file = "other.toml"` inside a table and override any of its
+//! keys beside it; the merged table is then parsed strictly, so an unknown key anywhere is an error
+//! that names it.
+use serde::de::DeserializeOwned;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: `{key}` {message}")]
+    Invalid {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
+}
+
+/// An error about one key, before the file it came from is known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyError {
+    pub key: String,
+    pub message: String,
+}
+
+impl KeyError {
+    pub fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+    pub fn within(self, prefix: &str) -> Self {
+        Self {
+            key: format!("{prefix}.{}", self.key),
+            message: self.message,
+        }
+    }
+    pub fn at(self, path: &Path) -> ConfigError {
+        ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key: self.key,
+            message: self.message,
+        }
+    }
+}
+
+/// Range checks shared by every config type.
+pub fn positive(key: &str, v: f64) -> Result<(), KeyError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(KeyError::new(key, format!("must be a finite number > 0, got {v}")))
+    }
+}
+
+pub fn non_negative(key: &str, v: f64) -> Result<(), KeyError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(KeyError::new(key, format!("must be a finite number >= 0, got {v}")))
+    }
+}
+
+pub fn finite(key: &str, v: &[f64]) -> Result<(), KeyError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(KeyError::new(key, format!("must be finite, got {v:?}")))
+    }
+}
+
+pub fn all_positive(key: &str, v: &[f64]) -> Result<(), KeyError> {
+    v.iter().try_for_each(|&x| positive(key, x))
+}
+
+pub fn all_non_negative(key: &str, v: &[f64]) -> Result<(), KeyError> {
+    v.iter().try_for_each(|&x| non_negative(key, x))
+}
+
+pub trait Validate {
+    fn validate(&self) -> Result<(), KeyError>;
+}
+
+/// Read a TOML file into a table, resolving `file = "..."` includes relative to the file.
+pub fn load_table(path: &Path) -> Result<toml::Table, ConfigError> {
+    load_table_depth(path, 0)
+}
+
+fn load_table_depth(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+    if depth > 8 {
+        return Err(ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: "`file` includes nest deeper than 8 levels".into(),
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    resolve_includes(&mut table, dir, path, depth)?;
+    Ok(table)
+}
+
+fn resolve_includes(
+    table: &mut toml::Table,
+    dir: &Path,
+    origin: &Path,
+    depth: usize,
+) -> Result<(), ConfigError> {
+    if let Some(v) = table.remove("file") {
+        let Some(name) = v.as_str() else {
+            return Err(ConfigError::Invalid {
+                path: origin.to_path_buf(),
+                key: "file".into(),
+                message: "must be a string path".into(),
+            });
+        };
+        let base = load_table_depth(&dir.join(name), depth + 1)?;
+        let overrides = std::mem::replace(table, base);
+        merge(table, overrides);
+    }
+    for (_, v) in table.iter_mut() {
+        if let toml::Value::Table(t) = v {
+            resolve_includes(t, dir, origin, depth)?;
+        }
+    }
+    Ok(())
+}
+
+/// Overlay `over` onto `base`, table by table.
+pub fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Parse a merged table strictly and validate it.
+pub fn parse<T: DeserializeOwned + Validate>(table: toml::Table, path: &Path) -> Result<T, ConfigError> {
+    let value: T = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+    value.validate().map_err(|e| e.at(path))?;
+    Ok(value)
+}
+
+pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
+    parse(load_table(path)?, path)
+}

@@ -1,0 +1,11 @@
+//! The deterministic flight core: no I/O, no clocks, no globals.
+pub mod affine;
+pub mod backstepping;
+pub mod filter;
+pub mod law;
+pub mod pid;
+pub mod planner;
+pub mod plant;
+pub mod rotors;
+pub mod state;
+pub mod vehicle;

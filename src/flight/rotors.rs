@@ -1,0 +1,152 @@
+//! Rotor map (SPEC §2, chapter 2.3) and its inverse for the birotor pairs (SPEC §3).
+//!
+//! Motor 3 front (+x_b), 1 rear, 2 left (−y_b), 4 right. Index i holds motor i+1.
+use super::vehicle::Vehicle;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Which opposite pair keeps flying.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pair {
+    /// Motors 1 and 3: pitch is controllable, the spin is positive.
+    Pitch13,
+    /// Motors 2 and 4: roll is controllable, the spin is negative.
+    Roll24,
+}
+
+impl Pair {
+    /// The pair left flying when `motor` (1–4) has failed.
+    pub fn surviving(failed_motor: u8) -> Option<Pair> {
+        match failed_motor {
+            2 | 4 => Some(Pair::Pitch13),
+            1 | 3 => Some(Pair::Roll24),
+            _ => None,
+        }
+    }
+
+    /// Motor indices (0-based) of the active pair: (the one whose speed adds positive torque, the other).
+    pub fn motors(self) -> (usize, usize) {
+        match self {
+            Pair::Pitch13 => (2, 0), // τθ = lρu(ω3² − ω1²)
+            Pair::Roll24 => (1, 3),  // τφ = lρu(ω2² − ω4²)
+        }
+    }
+
+    pub fn is_active(self, index: usize) -> bool {
+        let (a, b) = self.motors();
+        index == a || index == b
+    }
+
+    /// Sign of the free yaw reaction torque, τψ = sign·(ρc/ρu)·u.
+    pub fn spin_sign(self) -> f64 {
+        match self {
+            Pair::Pitch13 => 1.0,
+            Pair::Roll24 => -1.0,
+        }
+    }
+
+    /// Body axis of the controllable torque (0 = roll, 1 = pitch).
+    pub fn axis(self) -> usize {
+        match self {
+            Pair::Pitch13 => 1,
+            Pair::Roll24 => 0,
+        }
+    }
+
+    /// The motor opposite `motor` (1–4).
+    pub fn opposite(motor: u8) -> u8 {
+        ((motor + 1) % 4) + 1
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Pair::Pitch13 => "1+3",
+            Pair::Roll24 => "2+4",
+        }
+    }
+}
+
+/// Thrust and body torques from rotor speeds, for the motors whose `thrusting` flag is set.
+pub fn wrench(v: &Vehicle, speeds: &[f64; 4], thrusting: &[bool; 4]) -> (f64, Vector3<f64>) {
+    let mut s = [0.0; 4];
+    for i in 0..4 {
+        if thrusting[i] {
+            s[i] = speeds[i] * speeds[i];
+        }
+    }
+    let (ru, rc, l) = (
+        v.thrust_coefficient_n_s2,
+        v.torque_coefficient_n_m_s2,
+        v.arm_length_m,
+    );
+    let u = ru * (s[0] + s[1] + s[2] + s[3]);
+    let tau = Vector3::new(
+        l * ru * (s[1] - s[3]),
+        l * ru * (s[2] - s[0]),
+        rc * (s[0] - s[1] + s[2] - s[3]),
+    );
+    (u, tau)
+}
+
+/// Result of inverting the pair's map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairSpeeds {
+    pub speeds: [f64; 4],
+    /// Whether either active motor's squared speed was clamped to [0, ω_max²].
+    pub saturated: bool,
+}
+
+/// Rotor speeds that give thrust `u` and controllable torque `tau` with the pair (SPEC §3).
+pub fn invert_pair(v: &Vehicle, pair: Pair, u: f64, tau: f64) -> PairSpeeds {
+    let ru = v.thrust_coefficient_n_s2;
+    let wmax2 = v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s;
+    let d = tau / v.arm_length_m;
+    let plus = (u + d) / (2.0 * ru);
+    let minus = (u - d) / (2.0 * ru);
+    let clamp = |x: f64| -> (f64, bool) {
+        if x.is_nan() {
+            (0.0, true)
+        } else if x < 0.0 {
+            (0.0, true)
+        } else if x > wmax2 {
+            (wmax2, true)
+        } else {
+            (x, false)
+        }
+    };
+    let (p, sp) = clamp(plus);
+    let (m, sm) = clamp(minus);
+    let (ip, im) = pair.motors();
+    let mut speeds = [0.0; 4];
+    speeds[ip] = p.sqrt();
+    speeds[im] = m.sqrt();
+    PairSpeeds {
+        speeds,
+        saturated: sp || sm,
+    }
+}
+
+/// Quadrotor mixer: rotor speeds for thrust and the three torques, clamped (used in nominal flight).
+pub fn invert_quad(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> PairSpeeds {
+    let (ru, rc, l) = (
+        v.thrust_coefficient_n_s2,
+        v.torque_coefficient_n_m_s2,
+        v.arm_length_m,
+    );
+    // u = ru Σs; τφ = l ru (s2 − s4); τθ = l ru (s3 − s1); τψ = rc (s1 − s2 + s3 − s4).
+    let a = u / (4.0 * ru);
+    let r = tau.x / (2.0 * l * ru);
+    let p = tau.y / (2.0 * l * ru);
+    let y = tau.z / (4.0 * rc);
+    let s = [a - p + y, a + r - y, a + p + y, a - r - y];
+    let wmax2 = v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s;
+    let mut speeds = [0.0; 4];
+    let mut saturated = false;
+    for i in 0..4 {
+        let c = if s[i].is_nan() { 0.0 } else { s[i].clamp(0.0, wmax2) };
+        saturated |= c != s[i];
+        speeds[i] = c.sqrt();
+    }
+    PairSpeeds { speeds, saturated }
+}
