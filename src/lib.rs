@@ -5,3 +5,5 @@
 //! - [`sim`]: the offline simulator and its report.
 pub mod config;
 pub mod flight;
+pub mod sim;
+pub mod app;

@@ -1,0 +1,2 @@
+//! The imperative shell: command-line entry points. They own no control logic.
+pub mod simulate;

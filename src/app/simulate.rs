@@ -1,0 +1,59 @@
+//! `birotor sim`: run a scenario offline with one or both laws and write the report.
+use crate::flight::law::LawKind;
+use crate::sim::{report, run, scenario::Scenario};
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Controllers {
+    Pid,
+    Backstepping,
+    Both,
+}
+
+impl Controllers {
+    pub fn kinds(self) -> Vec<LawKind> {
+        match self {
+            Controllers::Pid => vec![LawKind::Pid],
+            Controllers::Backstepping => vec![LawKind::Backstepping],
+            Controllers::Both => vec![LawKind::Pid, LawKind::Backstepping],
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Scenario file (TOML).
+    #[arg(long, default_value = "config/case-study.toml")]
+    pub scenario: PathBuf,
+    #[arg(long, value_enum, default_value = "both")]
+    pub controller: Controllers,
+    /// Output folder: <controller>/timeseries.csv, <controller>/summary.json, *.png.
+    #[arg(long, default_value = "out/case-study")]
+    pub out: PathBuf,
+}
+
+pub fn main(args: SimArgs) -> anyhow::Result<()> {
+    let scenario = Scenario::load(&args.scenario)?;
+    tracing::info!(scenario = %scenario.name, pair = scenario.pair().label(), "running");
+    let runs: Vec<_> = args
+        .controller
+        .kinds()
+        .into_iter()
+        .map(|k| run::run(&scenario, k))
+        .collect();
+    report::write_all(&args.out, &runs)?;
+    println!("{} ({}), motors {} flying", scenario.name, scenario.description, scenario.pair().label());
+    print!("{}", report::table(&runs));
+    for r in runs.iter().filter(|r| r.summary.diverged) {
+        println!(
+            "{} DIVERGED at t = {:.2} s (tilt above {}° or error above {} m)",
+            r.law.name(),
+            r.summary.duration_s,
+            scenario.limits.max_tilt_deg,
+            scenario.limits.max_position_error_m
+        );
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}

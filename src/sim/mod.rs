@@ -1,0 +1,5 @@
+//! The offline simulator: scenarios, runs over the plant, and their report.
+pub mod plot;
+pub mod report;
+pub mod run;
+pub mod scenario;
