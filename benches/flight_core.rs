@@ -1,1 +1,61 @@
-fn main(){}
+//! `cargo bench --bench flight_core`: one law step of each controller, and one whole 30 s
+//! case-study run (plant at 1 kHz, law at 100 Hz; no CSV, no plotting).
+use birotor::flight::law::{Law, LawKind, Reference};
+use birotor::flight::rotors::Pair;
+use birotor::flight::state::State;
+use birotor::sim::run::{run, Sim};
+use birotor::sim::scenario::Scenario;
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{UnitQuaternion, Vector3};
+use std::hint::black_box;
+use std::path::Path;
+
+fn scenario() -> Scenario {
+    match Scenario::load(Path::new("config/case-study.toml")) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn law_step(c: &mut Criterion) {
+    let s = scenario();
+    let state = State {
+        position: Vector3::new(0.9, 1.4, -3.8),
+        velocity: Vector3::new(-0.1, -0.15, 0.2),
+        attitude: UnitQuaternion::from_euler_angles(0.01, -0.02, 1.0),
+        body_rates: Vector3::new(0.1, -0.05, 6.9),
+    };
+    let r = Reference {
+        position: Vector3::new(0.95, 1.45, -3.9),
+        velocity: Vector3::new(-0.1, -0.1, 0.3),
+        acceleration: Vector3::new(0.01, 0.01, 0.02),
+    };
+    for kind in [LawKind::Pid, LawKind::Backstepping] {
+        let mut law = Law::new(kind, &s.laws, &s.vehicle, Pair::Pitch13, 0.01);
+        c.bench_function(&format!("law step/{}", kind.name()), |b| {
+            b.iter(|| black_box(law.step(black_box(&state), black_box(&r))))
+        });
+    }
+}
+
+fn whole_run(c: &mut Criterion) {
+    let s = scenario();
+    for kind in [LawKind::Pid, LawKind::Backstepping] {
+        c.bench_function(&format!("case study 30 s/{}", kind.name()), |b| {
+            b.iter(|| {
+                let mut sim = Sim::new(&s, kind);
+                let mut acc = 0.0;
+                for _ in 0..3000 {
+                    acc += sim.step().speeds[0];
+                }
+                black_box(acc)
+            })
+        });
+    }
+    c.bench_function("case study 30 s with summary/pid", |b| {
+        b.iter(|| black_box(run(&s, LawKind::Pid).summary.final_error_m))
+    });
+}
+
+criterion_group!(benches, law_step, whole_run);
+criterion_main!(benches);

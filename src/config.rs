@@ -57,7 +57,10 @@ pub fn positive(key: &str, v: f64) -> Result<(), KeyError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(KeyError::new(key, format!("must be a finite number > 0, got {v}")))
+        Err(KeyError::new(
+            key,
+            format!("must be a finite number > 0, got {v}"),
+        ))
     }
 }
 
@@ -65,7 +68,10 @@ pub fn non_negative(key: &str, v: f64) -> Result<(), KeyError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(KeyError::new(key, format!("must be a finite number >= 0, got {v}")))
+        Err(KeyError::new(
+            key,
+            format!("must be a finite number >= 0, got {v}"),
+        ))
     }
 }
 
@@ -105,10 +111,12 @@ fn load_table_depth(path: &Path, depth: usize) -> Result<toml::Table, ConfigErro
         path: path.to_path_buf(),
         source,
     })?;
-    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
     let dir = path.parent().unwrap_or(Path::new("."));
     resolve_includes(&mut table, dir, path, depth)?;
     Ok(table)
@@ -153,7 +161,10 @@ pub fn merge(base: &mut toml::Table, over: toml::Table) {
 }
 
 /// Parse a merged table strictly and validate it.
-pub fn parse<T: DeserializeOwned + Validate>(table: toml::Table, path: &Path) -> Result<T, ConfigError> {
+pub fn parse<T: DeserializeOwned + Validate>(
+    table: toml::Table,
+    path: &Path,
+) -> Result<T, ConfigError> {
     let value: T = toml::Value::Table(table)
         .try_into()
         .map_err(|e: toml::de::Error| ConfigError::Parse {
@@ -166,4 +177,44 @@ pub fn parse<T: DeserializeOwned + Validate>(table: toml::Table, path: &Path) ->
 
 pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
     parse(load_table(path)?, path)
+}
+
+/// Load with `dotted.key=value` overrides (value in TOML syntax; a bare word is a string).
+pub fn load_with<T: DeserializeOwned + Validate>(
+    path: &Path,
+    sets: &[String],
+) -> Result<T, ConfigError> {
+    let mut table = load_table(path)?;
+    for s in sets {
+        set(&mut table, s).map_err(|message| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: format!("--set {s}: {message}"),
+        })?;
+    }
+    parse(table, path)
+}
+
+/// Apply one `dotted.key=value` override to a table.
+pub fn set(table: &mut toml::Table, assignment: &str) -> Result<(), String> {
+    let (key, value) = assignment
+        .split_once('=')
+        .ok_or_else(|| "expected key=value".to_string())?;
+    let value: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or(toml::Value::String(value.to_string())),
+        Err(_) => toml::Value::String(value.to_string()),
+    };
+    let mut parts: Vec<&str> = key.trim().split('.').collect();
+    let last = parts.pop().filter(|k| !k.is_empty()).ok_or("empty key")?;
+    let mut t = table;
+    for p in parts {
+        t = t
+            .entry(p)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| format!("`{p}` is not a table"))?;
+    }
+    t.insert(last.to_string(), value);
+    Ok(())
 }

@@ -3,7 +3,7 @@
 //!
 //! - [`flight`]: the deterministic core (plant, rotors, laws, planner).
 //! - [`sim`]: the offline simulator and its report.
+pub mod app;
 pub mod config;
 pub mod flight;
 pub mod sim;
-pub mod app;

@@ -13,6 +13,10 @@ struct Cli {
 enum Command {
     /// Run a scenario offline over the simulated plant and write its report.
     Sim(app::simulate::SimArgs),
+    /// Linear stability of the spinning hover (and a long nonlinear hover) for both laws and pairs.
+    Stability(app::study::StabilityArgs),
+    /// Sweep the handover envelope: recovery from a tumbling, barely spinning start, and landing.
+    Envelope(app::study::EnvelopeArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -25,6 +29,8 @@ fn main() -> std::process::ExitCode {
         .init();
     let result = match Cli::parse().command {
         Command::Sim(a) => app::simulate::main(a),
+        Command::Stability(a) => app::study::stability_main(a),
+        Command::Envelope(a) => app::study::envelope_main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

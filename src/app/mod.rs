@@ -1,2 +1,3 @@
 //! The imperative shell: command-line entry points. They own no control logic.
 pub mod simulate;
+pub mod study;

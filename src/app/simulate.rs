@@ -31,10 +31,13 @@ pub struct SimArgs {
     /// Output folder: <controller>/timeseries.csv, <controller>/summary.json, *.png.
     #[arg(long, default_value = "out/case-study")]
     pub out: PathBuf,
+    /// Override a scenario key, e.g. `--set laws.pid.position_kp=[3,3,3]` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
 }
 
 pub fn main(args: SimArgs) -> anyhow::Result<()> {
-    let scenario = Scenario::load(&args.scenario)?;
+    let scenario = Scenario::load_with(&args.scenario, &args.sets)?;
     tracing::info!(scenario = %scenario.name, pair = scenario.pair().label(), "running");
     let runs: Vec<_> = args
         .controller
@@ -43,7 +46,12 @@ pub fn main(args: SimArgs) -> anyhow::Result<()> {
         .map(|k| run::run(&scenario, k))
         .collect();
     report::write_all(&args.out, &runs)?;
-    println!("{} ({}), motors {} flying", scenario.name, scenario.description, scenario.pair().label());
+    println!(
+        "{} ({}), motors {} flying",
+        scenario.name,
+        scenario.description,
+        scenario.pair().label()
+    );
     print!("{}", report::table(&runs));
     for r in runs.iter().filter(|r| r.summary.diverged) {
         println!(

@@ -31,7 +31,8 @@ pub fn model(
         Pair::Roll24 => {
             // φ̈ = ω̇x + tθ(sφ·ω̇y + cφ·ω̇z) + φ̇·θ̇·tθ + θ̇·ψ̇/cθ
             let tt = st / ct;
-            let a = gyro_x + tt * (sf * gyro_y + cf * dwz) + dphi * dtheta * tt + dtheta * dpsi / ct;
+            let a =
+                gyro_x + tt * (sf * gyro_y + cf * dwz) + dphi * dtheta * tt + dtheta * dpsi / ct;
             (a, 1.0 / ix)
         }
     }

@@ -38,7 +38,7 @@ pub struct BacksteppingLaw {
     kp_z: f64,
     kd_z: f64,
     heading_offset: f64,
-    inner: AttitudeLoop,
+    pub(crate) inner: AttitudeLoop,
 }
 
 impl BacksteppingLaw {

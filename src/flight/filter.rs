@@ -78,6 +78,11 @@ impl Filter {
         out
     }
 
+    /// (y, ẏ) held now; `None` before the first step.
+    pub fn state(&self) -> Option<(f64, f64)> {
+        self.started.then_some((self.x.x, self.x.y))
+    }
+
     pub fn reset(&mut self) {
         self.started = false;
     }
@@ -143,7 +148,11 @@ mod tests {
             let t = (k - 1) as f64 * 0.01;
             let exact = 1.0 - (1.0 + 20.0 * t) * (-20.0 * t).exp();
             let dexact = 400.0 * t * (-20.0 * t).exp();
-            assert!((out.y - exact).abs() < 1e-12, "k={k} y={} exact={exact}", out.y);
+            assert!(
+                (out.y - exact).abs() < 1e-12,
+                "k={k} y={} exact={exact}",
+                out.y
+            );
             assert!((out.dy - dexact).abs() < 1e-9);
             max = max.max(out.y);
         }

@@ -108,7 +108,9 @@ impl Validate for LawsConfig {
     fn validate(&self) -> Result<(), KeyError> {
         self.limits.validate().map_err(|e| e.within("limits"))?;
         self.pid.validate().map_err(|e| e.within("pid"))?;
-        self.backstepping.validate().map_err(|e| e.within("backstepping"))
+        self.backstepping
+            .validate()
+            .map_err(|e| e.within("backstepping"))
     }
 }
 
@@ -165,6 +167,14 @@ impl AttitudeLoop {
         self.pair
     }
 
+    pub fn filter(&self) -> &Filter {
+        &self.filter
+    }
+
+    pub fn filter_mut(&mut self) -> &mut Filter {
+        &mut self.filter
+    }
+
     /// Thrust and raw desired angle that realise the commanded acceleration `mu` (SPEC §4.2, §4.7).
     pub fn thrust_and_tilt(&self, mu: &Vector3<f64>, psi: f64) -> (f64, f64) {
         let m = self.vehicle.mass_kg;
@@ -190,7 +200,14 @@ impl AttitudeLoop {
         let v = d.ddy + self.gains.kd * de + self.gains.kp * e;
         let ratio = self.vehicle.torque_coefficient_n_m_s2 / self.vehicle.thrust_coefficient_n_s2;
         let tau_psi = self.pair.spin_sign() * ratio * u;
-        let (a, b) = affine::model(self.pair, &self.inertia, &euler, &rates, &state.body_rates, tau_psi);
+        let (a, b) = affine::model(
+            self.pair,
+            &self.inertia,
+            &euler,
+            &rates,
+            &state.body_rates,
+            tau_psi,
+        );
         let tau = (v - a) / b;
         let inv = invert_pair(&self.vehicle, self.pair, u, tau);
         LawOutput {
@@ -213,9 +230,21 @@ pub enum Law {
 }
 
 impl Law {
-    pub fn new(kind: LawKind, laws: &LawsConfig, vehicle: &Vehicle, pair: Pair, period_s: f64) -> Self {
+    pub fn new(
+        kind: LawKind,
+        laws: &LawsConfig,
+        vehicle: &Vehicle,
+        pair: Pair,
+        period_s: f64,
+    ) -> Self {
         match kind {
-            LawKind::Pid => Law::Pid(PidLaw::new(&laws.pid, &laws.limits, vehicle, pair, period_s)),
+            LawKind::Pid => Law::Pid(PidLaw::new(
+                &laws.pid,
+                &laws.limits,
+                vehicle,
+                pair,
+                period_s,
+            )),
             LawKind::Backstepping => Law::Backstepping(BacksteppingLaw::new(
                 &laws.backstepping,
                 &laws.limits,
@@ -230,6 +259,13 @@ impl Law {
         match self {
             Law::Pid(_) => LawKind::Pid,
             Law::Backstepping(_) => LawKind::Backstepping,
+        }
+    }
+
+    pub fn attitude_loop(&mut self) -> &mut AttitudeLoop {
+        match self {
+            Law::Pid(l) => &mut l.inner,
+            Law::Backstepping(l) => &mut l.inner,
         }
     }
 

@@ -32,11 +32,17 @@ impl Validate for PidGains {
 pub struct PidLaw {
     kp: Vector3<f64>,
     kd: Vector3<f64>,
-    inner: AttitudeLoop,
+    pub(crate) inner: AttitudeLoop,
 }
 
 impl PidLaw {
-    pub fn new(g: &PidGains, limits: &TiltLimits, vehicle: &Vehicle, pair: Pair, period_s: f64) -> Self {
+    pub fn new(
+        g: &PidGains,
+        limits: &TiltLimits,
+        vehicle: &Vehicle,
+        pair: Pair,
+        period_s: f64,
+    ) -> Self {
         Self {
             kp: Vector3::from(g.position_kp),
             kd: Vector3::from(g.position_kd),

@@ -56,6 +56,7 @@ impl Segment {
         );
         // A fixed, invertible matrix (det = 144).
         let minv = m.try_inverse().unwrap_or_else(Matrix4::identity);
+        #[allow(clippy::needless_range_loop)] // axis indexes several arrays at once
         for axis in 0..3 {
             let (c0, c1, c2, c3) = (c[0][axis], c[1][axis], c[2][axis], c[3][axis]);
             let rhs = Vector4::new(
@@ -135,7 +136,10 @@ impl Trajectory {
         Self {
             segments,
             tail,
-            end: Boundary { jerk: Vector3::zeros(), ..end },
+            end: Boundary {
+                jerk: Vector3::zeros(),
+                ..end
+            },
         }
     }
 
@@ -212,53 +216,64 @@ impl Validate for LandingLimits {
     }
 }
 
-/// The emergency landing: from the current position and velocity (acceleration and jerk taken as
-/// zero), the shortest 7th-order segment within the limits to rest `approach_height_m` above the
-/// ground, then (if `descend`) a blended descent at `descent_speed_m_s` that goes on until the
-/// vehicle stops it by touching down.
+/// The emergency landing, in two legs from the current position and velocity: first stop
+/// horizontally (holding altitude), then descend to rest `approach_height_m` above the ground; each
+/// the shortest 7th-order segment within the limits. Then, if `descend`, a blended descent at
+/// `descent_speed_m_s` that goes on until the vehicle stops it by touching down.
+///
+/// The horizontal limit is on what the thrust must supply, `a + (Fp/m)·v` (`drag_per_mass` is
+/// Fp/m per axis), since the tilt follows that and not the acceleration alone. The stop starts
+/// with the deceleration drag gives at zero tilt (a = 0 would ask the thrust to hold the speed
+/// against drag) and ends where drag alone would bring the vehicle to rest, `v·m/Fp`, or sooner
+/// on a short stop.
 pub fn emergency_landing(
     start_s: f64,
     position: Vector3<f64>,
     velocity: Vector3<f64>,
     ground_z_m: f64,
+    drag_per_mass: Vector3<f64>,
     limits: &LandingLimits,
     descend: bool,
 ) -> Trajectory {
+    let drag_accel = -drag_per_mass.component_mul(&velocity);
     let from = Boundary {
         position,
         velocity,
+        acceleration: Vector3::new(drag_accel.x, drag_accel.y, 0.0),
         ..Default::default()
     };
-    let target = |t: f64| {
-        let mut p = position + velocity * (t / 2.0);
-        p.z = ground_z_m - limits.approach_height_m;
-        Boundary::rest(p)
-    };
-    let fits = |t: f64| {
-        let seg = Segment::new(0.0, t, &from, &target(t));
+    let within = |seg: &Segment| {
         (0..=200).all(|k| {
-            let b = seg.eval(t * k as f64 / 200.0);
-            b.acceleration.xy().norm() <= limits.max_horizontal_accel_m_s2
+            let b = seg.eval(seg.start_s + seg.duration_s * k as f64 / 200.0);
+            let force = b.acceleration + drag_per_mass.component_mul(&b.velocity);
+            force.xy().norm() <= limits.max_horizontal_accel_m_s2
                 && b.velocity.z.abs() <= limits.max_vertical_speed_m_s
         })
     };
-    let (mut lo, mut hi) = (limits.min_duration_s, limits.min_duration_s);
-    while !fits(hi) && hi < 600.0 {
-        lo = hi;
-        hi *= 2.0;
-    }
-    if hi > lo {
-        for _ in 0..40 {
-            let mid = 0.5 * (lo + hi);
-            if fits(mid) {
-                hi = mid;
+    let stop_at = |t: f64| {
+        let coast = |k: f64| {
+            if k > 0.0 {
+                (t / 2.0).min(1.0 / k)
             } else {
-                lo = mid;
+                t / 2.0
             }
-        }
-    }
-    let approach = target(hi);
-    let mut legs = vec![(hi, approach)];
+        };
+        Boundary::rest(Vector3::new(
+            position.x + velocity.x * coast(drag_per_mass.x),
+            position.y + velocity.y * coast(drag_per_mass.y),
+            position.z + velocity.z * t / 2.0,
+        ))
+    };
+    let t_stop = shortest(limits.min_duration_s, |t| {
+        within(&Segment::new(0.0, t, &from, &stop_at(t)))
+    });
+    let stop = stop_at(t_stop);
+    let mut approach = stop;
+    approach.position.z = ground_z_m - limits.approach_height_m;
+    let t_down = shortest(limits.min_duration_s, |t| {
+        within(&Segment::new(0.0, t, &stop, &approach))
+    });
+    let mut legs = vec![(t_stop, stop), (t_down, approach)];
     let tail = if descend {
         let v = Vector3::new(0.0, 0.0, limits.descent_speed_m_s);
         let tb = limits.descent_blend_s;
@@ -275,6 +290,26 @@ pub fn emergency_landing(
         Tail::Hold
     };
     Trajectory::new(start_s, from, &legs, tail)
+}
+
+/// The shortest duration from `min` up that `fits` (which must hold for all longer ones).
+fn shortest(min: f64, fits: impl Fn(f64) -> bool) -> f64 {
+    let (mut lo, mut hi) = (min, min);
+    while !fits(hi) && hi < 600.0 {
+        lo = hi;
+        hi *= 2.0;
+    }
+    if hi > lo {
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if fits(mid) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+    }
+    hi
 }
 
 #[cfg(test)]
@@ -317,7 +352,8 @@ mod tests {
         let s = Segment::new(0.0, 20.0, &Boundary::rest(p0), &Boundary::rest(p1));
         for k in 0..=40 {
             let tau: f64 = k as f64 / 40.0;
-            let sigma = 35.0 * tau.powi(4) - 84.0 * tau.powi(5) + 70.0 * tau.powi(6) - 20.0 * tau.powi(7);
+            let sigma =
+                35.0 * tau.powi(4) - 84.0 * tau.powi(5) + 70.0 * tau.powi(6) - 20.0 * tau.powi(7);
             let want = p0 + (p1 - p0) * sigma;
             assert!(close(&s.eval(20.0 * tau).position, &want, 1e-12));
         }
@@ -329,14 +365,31 @@ mod tests {
             velocity: Vector3::new(2.0, 0.0, 0.0),
             ..Boundary::rest(Vector3::new(0.0, 0.0, -4.0))
         };
-        let s = Segment::new(0.0, 6.0, &from, &Boundary::rest(Vector3::new(6.0, 0.0, -0.5)));
+        let s = Segment::new(
+            0.0,
+            6.0,
+            &from,
+            &Boundary::rest(Vector3::new(6.0, 0.0, -0.5)),
+        );
         let h = 1e-5;
         for k in 1..60 {
             let t = k as f64 * 0.1;
             let (a, b, c) = (s.eval(t - h), s.eval(t), s.eval(t + h));
-            assert!(close(&((c.position - a.position) / (2.0 * h)), &b.velocity, 1e-6));
-            assert!(close(&((c.velocity - a.velocity) / (2.0 * h)), &b.acceleration, 1e-6));
-            assert!(close(&((c.acceleration - a.acceleration) / (2.0 * h)), &b.jerk, 1e-6));
+            assert!(close(
+                &((c.position - a.position) / (2.0 * h)),
+                &b.velocity,
+                1e-6
+            ));
+            assert!(close(
+                &((c.velocity - a.velocity) / (2.0 * h)),
+                &b.acceleration,
+                1e-6
+            ));
+            assert!(close(
+                &((c.acceleration - a.acceleration) / (2.0 * h)),
+                &b.jerk,
+                1e-6
+            ));
         }
     }
 
@@ -357,19 +410,35 @@ mod tests {
             descent_blend_s: 1.0,
             min_duration_s: 2.0,
         };
-        let e = emergency_landing(3.0, Vector3::new(0.0, 0.0, -4.0), Vector3::new(2.0, 0.0, 0.0), 0.0, &limits, true);
-        let seg = &e.segments()[0];
-        let mut amax = 0.0f64;
-        let mut vzmax = 0.0f64;
-        for k in 0..=1000 {
-            let b = seg.eval(3.0 + seg.duration_s * k as f64 / 1000.0);
-            amax = amax.max(b.acceleration.xy().norm());
-            vzmax = vzmax.max(b.velocity.z.abs());
+        let e = emergency_landing(
+            3.0,
+            Vector3::new(0.0, 0.0, -4.0),
+            Vector3::new(2.0, 0.0, 0.0),
+            0.0,
+            Vector3::zeros(),
+            &limits,
+            true,
+        );
+        for seg in &e.segments()[..2] {
+            let mut amax = 0.0f64;
+            let mut vzmax = 0.0f64;
+            for k in 0..=1000 {
+                let b = seg.eval(seg.start_s + seg.duration_s * k as f64 / 1000.0);
+                amax = amax.max(b.acceleration.xy().norm());
+                vzmax = vzmax.max(b.velocity.z.abs());
+            }
+            assert!(
+                amax <= 1.5 * 1.001 && vzmax <= 1.0 * 1.001,
+                "amax {amax} vzmax {vzmax}"
+            );
+            // The shortest duration: one limit is reached to within the bisection's resolution.
+            assert!(
+                amax > 1.5 * 0.98 || vzmax > 0.98,
+                "amax {amax} vzmax {vzmax}"
+            );
         }
-        assert!(amax <= 1.5 * 1.001 && vzmax <= 1.0 * 1.001, "amax {amax} vzmax {vzmax}");
-        // The shortest duration: one limit is reached to within the bisection's resolution.
-        assert!(amax > 1.5 * 0.98 || vzmax > 0.98, "amax {amax} vzmax {vzmax}");
-        assert!((seg.eval(3.0).velocity - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
+        let first = &e.segments()[0];
+        assert!((first.eval(3.0).velocity - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
         assert!((e.end().position.z + 0.5).abs() < 1e-9);
         let late = e.eval(e.end_s() + 2.0);
         assert!((late.velocity.z - 0.3).abs() < 1e-12);

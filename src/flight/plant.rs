@@ -138,12 +138,35 @@ impl Plant {
 
     fn integrate(&mut self, u: f64, tau: &Vector3<f64>, dt: f64) {
         let s = &self.state;
-        let (p0, v0, q0, w0) = (s.position, s.velocity, *s.attitude.quaternion(), s.body_rates);
+        let (p0, v0, q0, w0) = (
+            s.position,
+            s.velocity,
+            *s.attitude.quaternion(),
+            s.body_rates,
+        );
         let k1 = self.deriv(&v0, &q0, &w0, u, tau);
         let h = 0.5 * dt;
-        let k2 = self.deriv(&(v0 + k1.dv * h), &(q0 + k1.dq * h), &(w0 + k1.dw * h), u, tau);
-        let k3 = self.deriv(&(v0 + k2.dv * h), &(q0 + k2.dq * h), &(w0 + k2.dw * h), u, tau);
-        let k4 = self.deriv(&(v0 + k3.dv * dt), &(q0 + k3.dq * dt), &(w0 + k3.dw * dt), u, tau);
+        let k2 = self.deriv(
+            &(v0 + k1.dv * h),
+            &(q0 + k1.dq * h),
+            &(w0 + k1.dw * h),
+            u,
+            tau,
+        );
+        let k3 = self.deriv(
+            &(v0 + k2.dv * h),
+            &(q0 + k2.dq * h),
+            &(w0 + k2.dw * h),
+            u,
+            tau,
+        );
+        let k4 = self.deriv(
+            &(v0 + k3.dv * dt),
+            &(q0 + k3.dq * dt),
+            &(w0 + k3.dw * dt),
+            u,
+            tau,
+        );
         let c = dt / 6.0;
         let s = &mut self.state;
         s.position = p0 + (k1.dp + (k2.dp + k3.dp) * 2.0 + k4.dp) * c;
@@ -153,7 +176,14 @@ impl Plant {
         s.attitude = UnitQuaternion::new_normalize(q);
     }
 
-    fn deriv(&self, v: &Vector3<f64>, q: &Quaternion<f64>, w: &Vector3<f64>, u: f64, tau: &Vector3<f64>) -> Deriv {
+    fn deriv(
+        &self,
+        v: &Vector3<f64>,
+        q: &Quaternion<f64>,
+        w: &Vector3<f64>,
+        u: f64,
+        tau: &Vector3<f64>,
+    ) -> Deriv {
         let veh = &self.vehicle;
         let m = veh.mass_kg;
         let (qw, qx, qy, qz) = (q.w, q.i, q.j, q.k);

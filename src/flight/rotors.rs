@@ -105,9 +105,7 @@ pub fn invert_pair(v: &Vehicle, pair: Pair, u: f64, tau: f64) -> PairSpeeds {
     let plus = (u + d) / (2.0 * ru);
     let minus = (u - d) / (2.0 * ru);
     let clamp = |x: f64| -> (f64, bool) {
-        if x.is_nan() {
-            (0.0, true)
-        } else if x < 0.0 {
+        if x.is_nan() || x < 0.0 {
             (0.0, true)
         } else if x > wmax2 {
             (wmax2, true)
@@ -144,7 +142,11 @@ pub fn invert_quad(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> PairSpeeds {
     let mut speeds = [0.0; 4];
     let mut saturated = false;
     for i in 0..4 {
-        let c = if s[i].is_nan() { 0.0 } else { s[i].clamp(0.0, wmax2) };
+        let c = if s[i].is_nan() {
+            0.0
+        } else {
+            s[i].clamp(0.0, wmax2)
+        };
         saturated |= c != s[i];
         speeds[i] = c.sqrt();
     }

@@ -42,7 +42,8 @@ impl Vehicle {
     pub fn expected_current_a(&self, omega: f64) -> f64 {
         let w = omega.max(0.0);
         self.esc.no_load_current_a
-            + self.torque_coefficient_n_m_s2 * w * w * w / (self.esc.efficiency * self.esc.voltage_v)
+            + self.torque_coefficient_n_m_s2 * w * w * w
+                / (self.esc.efficiency * self.esc.voltage_v)
     }
 }
 

@@ -88,8 +88,16 @@ pub fn table(runs: &[RunResult]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<13} {:>4} {:>21} {:>7} {:>13} {:>6} {:>8} {:>7} {:>6} {}",
-        "controller", "pair", "max|e| x,y,z [m]", "att[°]", "ω range [r/s]", "sat", "final[m]", "spin", "tilt°", "diverged"
+        "{:<13} {:>4} {:>21} {:>7} {:>13} {:>6} {:>8} {:>7} {:>6} diverged",
+        "controller",
+        "pair",
+        "max|e| x,y,z [m]",
+        "att[°]",
+        "ω range [r/s]",
+        "sat",
+        "final[m]",
+        "spin",
+        "tilt°",
     );
     for r in runs {
         let m = &r.summary;

@@ -1,8 +1,8 @@
 //! One offline run: a birotor law at its control rate (zero-order hold) over the plant.
 use super::scenario::Scenario;
 use crate::flight::law::{Law, LawKind};
-use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::planner::Trajectory;
+use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::rotors::Pair;
 use serde::Serialize;
 
@@ -50,6 +50,17 @@ pub struct Summary {
     pub final_horizontal_error_m: f64,
     /// First time after which the tilt stays below 5°.
     pub tilt_settled_s: Option<f64>,
+    /// First ground contact, when the scenario has ground.
+    pub touchdown: Option<Touchdown>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Touchdown {
+    pub t_s: f64,
+    /// Horizontal distance from where the plan ends (the point above which it descends).
+    pub horizontal_error_m: f64,
+    /// Vertical speed at contact, + down.
+    pub vertical_speed_m_s: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -85,7 +96,7 @@ impl Sim {
         Self {
             plant,
             law: Law::new(kind, &s.laws, &s.vehicle, pair, dt_control),
-            trajectory: s.reference.trajectory(&initial),
+            trajectory: s.reference.trajectory(&initial, &s.vehicle),
             pair,
             ratio: s.rates.ratio(),
             dt_plant: s.rates.plant_period_s(),
@@ -135,8 +146,20 @@ pub fn run(s: &Scenario, kind: LawKind) -> RunResult {
     let mut rows = Vec::with_capacity(n + 1);
     let max_tilt = s.limits.max_tilt_deg.to_radians();
     let mut diverged = false;
+    let mut touchdown = None;
     for _ in 0..=n {
         let row = sim.step();
+        if let (None, true) = (touchdown, sim.plant.on_ground()) {
+            let p = sim.plant.state().position;
+            let goal = sim.trajectory.end().position;
+            touchdown = Some(Touchdown {
+                t_s: sim.time_s(),
+                horizontal_error_m: (p - goal).xy().norm(),
+                vertical_speed_m_s: sim.plant.touchdown_speed().unwrap_or(0.0),
+            });
+            rows.push(row);
+            break;
+        }
         let e = row.error();
         let err = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
         rows.push(row);
@@ -145,7 +168,8 @@ pub fn run(s: &Scenario, kind: LawKind) -> RunResult {
             break;
         }
     }
-    let summary = summarise(s, kind, sim.pair, &rows, diverged);
+    let mut summary = summarise(s, kind, sim.pair, &rows, diverged);
+    summary.touchdown = touchdown;
     RunResult {
         law: kind,
         pair: sim.pair,
@@ -203,5 +227,6 @@ pub fn summarise(s: &Scenario, kind: LawKind, pair: Pair, rows: &[Row], diverged
         diverged,
         final_horizontal_error_m: (fe[0] * fe[0] + fe[1] * fe[1]).sqrt(),
         tilt_settled_s: settled,
+        touchdown: None,
     }
 }

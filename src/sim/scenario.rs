@@ -28,6 +28,9 @@ pub struct Scenario {
     pub ground: bool,
     pub vehicle: Vehicle,
     pub laws: LawsConfig,
+    /// The handover envelope to sweep (`birotor envelope`).
+    #[serde(default)]
+    pub envelope: Option<crate::sim::envelope::Grid>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -55,10 +58,13 @@ impl Validate for Rates {
         if self.plant_hz == 0 {
             return Err(KeyError::new("plant_hz", "must be > 0"));
         }
-        if self.control_hz == 0 || self.plant_hz % self.control_hz != 0 {
+        if self.control_hz == 0 || !self.plant_hz.is_multiple_of(self.control_hz) {
             return Err(KeyError::new(
                 "control_hz",
-                format!("must be a divisor of plant_hz = {}, got {}", self.plant_hz, self.control_hz),
+                format!(
+                    "must be a divisor of plant_hz = {}, got {}",
+                    self.plant_hz, self.control_hz
+                ),
             ));
         }
         Ok(())
@@ -124,7 +130,7 @@ pub enum ReferenceConfig {
 }
 
 impl ReferenceConfig {
-    pub fn trajectory(&self, initial: &State) -> Trajectory {
+    pub fn trajectory(&self, initial: &State, vehicle: &Vehicle) -> Trajectory {
         match self {
             ReferenceConfig::Legs { legs } => {
                 let legs: Vec<(f64, Boundary)> = legs
@@ -138,7 +144,18 @@ impl ReferenceConfig {
                 ground_z_m,
                 landing,
                 descend,
-            } => emergency_landing(0.0, initial.position, initial.velocity, *ground_z_m, landing, *descend),
+            } => {
+                let drag = Vector3::from(vehicle.translational_drag_n_s_m) / vehicle.mass_kg;
+                emergency_landing(
+                    0.0,
+                    initial.position,
+                    initial.velocity,
+                    *ground_z_m,
+                    drag,
+                    landing,
+                    *descend,
+                )
+            }
         }
     }
 }
@@ -154,7 +171,11 @@ impl Validate for ReferenceConfig {
                 Ok(())
             }
             ReferenceConfig::Hold => Ok(()),
-            ReferenceConfig::Emergency { ground_z_m, landing, .. } => {
+            ReferenceConfig::Emergency {
+                ground_z_m,
+                landing,
+                ..
+            } => {
                 finite("ground_z_m", &[*ground_z_m])?;
                 landing.validate().map_err(|e| e.within("landing"))
             }
@@ -190,10 +211,18 @@ impl Validate for Scenario {
             ));
         }
         self.initial.validate().map_err(|e| e.within("initial"))?;
-        self.reference.validate().map_err(|e| e.within("reference"))?;
+        self.reference
+            .validate()
+            .map_err(|e| e.within("reference"))?;
         positive("limits.max_tilt_deg", self.limits.max_tilt_deg)?;
-        positive("limits.max_position_error_m", self.limits.max_position_error_m)?;
+        positive(
+            "limits.max_position_error_m",
+            self.limits.max_position_error_m,
+        )?;
         self.vehicle.validate().map_err(|e| e.within("vehicle"))?;
+        if let Some(g) = &self.envelope {
+            g.validate().map_err(|e| e.within("envelope"))?;
+        }
         self.laws.validate().map_err(|e| e.within("laws"))
     }
 }
@@ -201,6 +230,11 @@ impl Validate for Scenario {
 impl Scenario {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         crate::config::load(path)
+    }
+
+    /// Load with `dotted.key=value` overrides.
+    pub fn load_with(path: &Path, sets: &[String]) -> Result<Self, ConfigError> {
+        crate::config::load_with(path, sets)
     }
 
     pub fn pair(&self) -> Pair {

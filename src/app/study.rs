@@ -1,0 +1,95 @@
+//! `birotor stability` and `birotor envelope`: the studies behind the shipped default gains.
+use crate::flight::law::LawKind;
+use crate::sim::scenario::Scenario;
+use crate::sim::{envelope, run, stability};
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct StabilityArgs {
+    /// Hover scenario (its position, vehicle and laws).
+    #[arg(long, default_value = "config/hover.toml")]
+    pub scenario: PathBuf,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Spin rates (rad/s) for the sweep; each is made the steady spin by scaling Fo_z.
+    #[arg(long, value_delimiter = ',', default_value = "3,4,5,5.5,6,7,8,10,12")]
+    pub spins: Vec<f64>,
+    /// Skip the nonlinear hover.
+    #[arg(long)]
+    pub no_hover: bool,
+}
+
+pub fn stability_main(a: StabilityArgs) -> anyhow::Result<()> {
+    for motor in [2u8, 1] {
+        let mut s = Scenario::load_with(&a.scenario, &a.sets)?;
+        s.failed_motor = motor;
+        let spin = stability::steady_spin(&s);
+        s.initial.body_rates_rad_s[2] = spin;
+        println!(
+            "== motors {} flying, steady spin {spin:.2} rad/s",
+            s.pair().label()
+        );
+        for law in [LawKind::Pid, LawKind::Backstepping] {
+            let l = stability::linearise(&s, law);
+            let hover = if a.no_hover {
+                String::new()
+            } else {
+                let r = run::run(&s, law);
+                format!(
+                    "  | {:.0} s hover: max tilt after 10 s {:.2}°, final error {:.4} m{}",
+                    r.summary.duration_s,
+                    r.rows
+                        .iter()
+                        .filter(|x| x.t >= 10.0)
+                        .map(|x| x.tilt_total)
+                        .fold(0.0, f64::max)
+                        .to_degrees(),
+                    r.summary.final_error_m,
+                    if r.summary.diverged { ", DIVERGED" } else { "" }
+                )
+            };
+            println!(
+                "{:<13} |λ|max {:.5}  growth {:+.4} 1/s  mode {:.2} rad/s{hover}",
+                law.name(),
+                l.spectral_radius,
+                l.growth_rate_per_s,
+                l.frequency_rad_s
+            );
+            let sweep: Vec<String> = a
+                .spins
+                .iter()
+                .map(|&w| {
+                    let mut t = s.clone();
+                    t.vehicle.rotational_drag_n_m_s[2] *= spin.abs() / w;
+                    let l = stability::linearise(&t, law);
+                    format!("{w}:{:+.3}", l.growth_rate_per_s)
+                })
+                .collect();
+            println!(
+                "              growth rate by spin [rad/s:1/s]  {}",
+                sweep.join("  ")
+            );
+        }
+    }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct EnvelopeArgs {
+    /// Laws file to fly.
+    #[arg(long, default_value = "config/envelope.toml")]
+    pub scenario: PathBuf,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Print every case, not only the worst per law and pair.
+    #[arg(long)]
+    pub all: bool,
+}
+
+pub fn envelope_main(a: EnvelopeArgs) -> anyhow::Result<()> {
+    let s = Scenario::load_with(&a.scenario, &a.sets)?;
+    let report = envelope::sweep(&s);
+    print!("{}", envelope::table(&report, a.all));
+    Ok(())
+}
