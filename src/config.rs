@@ -128,6 +128,12 @@ fn resolve_includes(
     origin: &Path,
     depth: usize,
 ) -> Result<(), ConfigError> {
+    // Inner includes first, so that what this file writes (included or not) overrides its base.
+    for (_, v) in table.iter_mut() {
+        if let toml::Value::Table(t) = v {
+            resolve_includes(t, dir, origin, depth)?;
+        }
+    }
     if let Some(v) = table.remove("file") {
         let Some(name) = v.as_str() else {
             return Err(ConfigError::Invalid {
@@ -139,11 +145,6 @@ fn resolve_includes(
         let base = load_table_depth(&dir.join(name), depth + 1)?;
         let overrides = std::mem::replace(table, base);
         merge(table, overrides);
-    }
-    for (_, v) in table.iter_mut() {
-        if let toml::Value::Table(t) = v {
-            resolve_includes(t, dir, origin, depth)?;
-        }
     }
     Ok(())
 }

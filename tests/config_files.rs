@@ -28,6 +28,12 @@ fn variants_differ_only_where_they_say() {
     same.name = base.name.clone();
     same.description = base.description.clone();
     assert_eq!(same, base);
+    // An included file's own include is overridden by the including file's.
+    let s628 = Scenario::load(Path::new("config/case-study-628.toml")).unwrap();
+    let defaults = Scenario::load(Path::new("config/hover.toml")).unwrap();
+    assert_eq!(s628.laws, defaults.laws);
+    assert_ne!(s628.laws, base.laws);
+    assert_eq!(s628.vehicle.max_rotor_speed_rad_s, 628.0);
     let roll = Scenario::load(Path::new("config/case-study-roll.toml")).unwrap();
     assert_eq!(roll.failed_motor, 1);
     assert_eq!(roll.initial.body_rates_rad_s, [0.0, 0.0, -3.0]);

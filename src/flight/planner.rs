@@ -439,7 +439,9 @@ mod tests {
         }
         let first = &e.segments()[0];
         assert!((first.eval(3.0).velocity - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
-        assert!((e.end().position.z + 0.5).abs() < 1e-9);
+        let approach = &e.segments()[1];
+        assert!((approach.eval(approach.end_s()).position.z + 0.5).abs() < 1e-9);
+        assert!((e.end().position.z + 0.35).abs() < 1e-9, "blended into the descent");
         let late = e.eval(e.end_s() + 2.0);
         assert!((late.velocity.z - 0.3).abs() < 1e-12);
         assert!((late.position.z - (e.end().position.z + 0.6)).abs() < 1e-9);
