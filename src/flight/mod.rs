@@ -1,11 +1,13 @@
 //! The deterministic flight core: no I/O, no clocks, no globals.
 pub mod affine;
 pub mod backstepping;
+pub mod detector;
 pub mod filter;
 pub mod law;
 pub mod pid;
 pub mod planner;
 pub mod plant;
+pub mod quad;
 pub mod rotors;
 pub mod state;
 pub mod vehicle;

@@ -1,0 +1,871 @@
+//! Motor failure detector: three independent cues on ESC telemetry (SPEC §8), each with its own
+//! persistence in vehicle time, and a telemetry watchdog that reports dropouts as such, never as
+//! failures.
+//!
+//! - **flag**: the ESC sets a failure bit, or clears its online bit, while its motor is asked to turn.
+//! - **rpm collapse**: the measured speed falls far below what a healthy motor would reach.
+//! - **current collapse** (propeller lost): the motor turns at its command but draws about its
+//!   no-load current instead of the load current the vehicle file predicts.
+//!
+//! A healthy motor lags its command; the expected speed is the command passed through a first-order
+//! lag, so fast command changes do not alarm.
+use super::vehicle::Vehicle;
+use crate::config::{non_negative, positive, KeyError, Validate};
+use serde::{Deserialize, Serialize};
+
+/// One ESC_STATUS (or ESC_TELEMETRY_1_TO_4): measured speed and current per motor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EscSample {
+    /// Vehicle time (µs).
+    pub time_us: u64,
+    pub speed_rad_s: [f64; 4],
+    pub current_a: [f64; 4],
+}
+
+/// One ESC_INFO: failure bits (ESC_FAILURE_*) and online bits per motor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EscFlags {
+    /// Vehicle time (µs).
+    pub time_us: u64,
+    pub failure_flags: [u16; 4],
+    pub online: [bool; 4],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Cause {
+    Flag,
+    RpmCollapse,
+    CurrentCollapse,
+}
+
+impl Cause {
+    pub fn name(self) -> &'static str {
+        match self {
+            Cause::Flag => "flag",
+            Cause::RpmCollapse => "rpm",
+            Cause::CurrentCollapse => "current",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Detection {
+    /// Motor number, 1–4.
+    pub motor: u8,
+    pub cause: Cause,
+    /// Vehicle time (µs) of the sample at which the cue's persistence was met.
+    pub time_us: u64,
+}
+
+/// ESC telemetry as the detector sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Telemetry {
+    /// No valid sample yet.
+    #[default]
+    Waiting,
+    Ok,
+    /// No valid sample for longer than the timeout: the cues are paused.
+    Lost,
+}
+
+/// What the detector currently thinks of one motor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MotorState {
+    /// No telemetry to judge by.
+    #[default]
+    Unknown,
+    Ok,
+    /// A cue's condition holds but its persistence has not been met yet.
+    Suspect(Cause),
+    /// Latched.
+    Failed(Cause),
+}
+
+/// Inputs the detector refused, by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DetectorCounters {
+    /// Non-finite speeds, currents or commands (per value).
+    pub non_finite: u64,
+    /// Samples whose time did not advance past the previous one.
+    pub stale: u64,
+    /// Samples with every speed and current zero while a motor was asked to turn.
+    pub zeroed: u64,
+    /// Transitions to `Telemetry::Lost`.
+    pub dropouts: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorStatus {
+    pub motors: [MotorState; 4],
+    pub telemetry: Telemetry,
+    pub counters: DetectorCounters,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlagCue {
+    /// How long the flag must hold continuously (s).
+    pub persistence_s: f64,
+    /// Flags and a cleared online bit count only while the command is above this (rad/s).
+    pub min_command_rad_s: f64,
+    /// ESC_FAILURE_* bits that count as a failure.
+    pub mask: u16,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RpmCue {
+    pub persistence_s: f64,
+    /// Alarm while measured speed < ratio · expected speed.
+    pub ratio: f64,
+    /// Judged only while the expected speed is above this (rad/s).
+    pub min_command_rad_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurrentCue {
+    pub persistence_s: f64,
+    /// Alarm while (current − no-load) < fraction · (expected − no-load).
+    pub load_fraction: f64,
+    /// Judged only while the expected load current (above no-load) is at least this (A).
+    pub min_load_current_a: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Time constant of a healthy motor's speed behind its command (s).
+    pub motor_time_constant_s: f64,
+    /// No valid sample for this long (vehicle time, s): telemetry lost.
+    pub telemetry_timeout_s: f64,
+    pub flag: FlagCue,
+    pub rpm: RpmCue,
+    pub current: CurrentCue,
+}
+
+fn fraction(key: &str, v: f64) -> Result<(), KeyError> {
+    positive(key, v)?;
+    if v >= 1.0 {
+        return Err(KeyError::new(key, "must be below 1"));
+    }
+    Ok(())
+}
+
+impl Validate for DetectorConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        positive("motor_time_constant_s", self.motor_time_constant_s)?;
+        positive("telemetry_timeout_s", self.telemetry_timeout_s)?;
+        non_negative("flag.persistence_s", self.flag.persistence_s)?;
+        non_negative("flag.min_command_rad_s", self.flag.min_command_rad_s)?;
+        if self.flag.mask == 0 {
+            return Err(KeyError::new("flag.mask", "must select at least one bit"));
+        }
+        non_negative("rpm.persistence_s", self.rpm.persistence_s)?;
+        fraction("rpm.ratio", self.rpm.ratio)?;
+        positive("rpm.min_command_rad_s", self.rpm.min_command_rad_s)?;
+        non_negative("current.persistence_s", self.current.persistence_s)?;
+        fraction("current.load_fraction", self.current.load_fraction)?;
+        positive(
+            "current.min_load_current_a",
+            self.current.min_load_current_a,
+        )?;
+        for (key, p) in [
+            ("flag.persistence_s", self.flag.persistence_s),
+            ("rpm.persistence_s", self.rpm.persistence_s),
+            ("current.persistence_s", self.current.persistence_s),
+        ] {
+            if p >= self.telemetry_timeout_s {
+                return Err(KeyError::new(
+                    key,
+                    "must be shorter than telemetry_timeout_s",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Since when one cue's condition has held continuously.
+#[derive(Debug, Clone, Copy, Default)]
+struct Persist {
+    since_us: Option<u64>,
+}
+
+impl Persist {
+    /// Record the condition at `t`; true once it has held for `need_us`.
+    fn update(&mut self, holds: bool, t: u64, need_us: u64) -> bool {
+        if !holds {
+            self.since_us = None;
+            return false;
+        }
+        let since = *self.since_us.get_or_insert(t);
+        t.saturating_sub(since) >= need_us
+    }
+
+    fn active(&self) -> bool {
+        self.since_us.is_some()
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Motor {
+    /// Speed a healthy motor would have now (the lagged command), once known.
+    expected: Option<f64>,
+    flag: Persist,
+    rpm: Persist,
+    current: Persist,
+    failed: Option<Detection>,
+    reported: bool,
+}
+
+impl Motor {
+    fn reset_cues(&mut self) {
+        self.flag = Persist::default();
+        self.rpm = Persist::default();
+        self.current = Persist::default();
+    }
+
+    fn suspect(&self) -> Option<Cause> {
+        if self.flag.active() {
+            Some(Cause::Flag)
+        } else if self.rpm.active() {
+            Some(Cause::RpmCollapse)
+        } else if self.current.active() {
+            Some(Cause::CurrentCollapse)
+        } else {
+            None
+        }
+    }
+}
+
+fn micros(s: f64) -> u64 {
+    (s * 1e6).round() as u64
+}
+
+#[derive(Debug, Clone)]
+pub struct Detector {
+    cfg: DetectorConfig,
+    vehicle: Vehicle,
+    timeout_us: u64,
+    flag_us: u64,
+    rpm_us: u64,
+    current_us: u64,
+    motors: [Motor; 4],
+    /// Time of the last sample received, and of the last one that passed the checks.
+    last_seen_us: Option<u64>,
+    last_sample_us: Option<u64>,
+    last_flags_us: Option<u64>,
+    telemetry: Telemetry,
+    counters: DetectorCounters,
+}
+
+impl Detector {
+    pub fn new(cfg: &DetectorConfig, vehicle: &Vehicle) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            vehicle: vehicle.clone(),
+            timeout_us: micros(cfg.telemetry_timeout_s),
+            flag_us: micros(cfg.flag.persistence_s),
+            rpm_us: micros(cfg.rpm.persistence_s),
+            current_us: micros(cfg.current.persistence_s),
+            motors: [Motor::default(); 4],
+            last_seen_us: None,
+            last_sample_us: None,
+            last_flags_us: None,
+            telemetry: Telemetry::Waiting,
+            counters: DetectorCounters::default(),
+        }
+    }
+
+    pub fn status(&self) -> DetectorStatus {
+        let mut motors = [MotorState::Unknown; 4];
+        for (out, m) in motors.iter_mut().zip(&self.motors) {
+            *out = match (m.failed, self.telemetry) {
+                (Some(d), _) => MotorState::Failed(d.cause),
+                (None, Telemetry::Ok) => m.suspect().map_or(MotorState::Ok, MotorState::Suspect),
+                (None, _) => MotorState::Unknown,
+            };
+        }
+        DetectorStatus {
+            motors,
+            telemetry: self.telemetry,
+            counters: self.counters,
+        }
+    }
+
+    pub fn telemetry(&self) -> Telemetry {
+        self.telemetry
+    }
+
+    /// Every latched detection so far, by motor index.
+    pub fn detections(&self) -> [Option<Detection>; 4] {
+        let mut out = [None; 4];
+        for (o, m) in out.iter_mut().zip(&self.motors) {
+            *o = m.failed;
+        }
+        out
+    }
+
+    /// Judge the telemetry's age at vehicle time `now_us` (call once per control step, samples or
+    /// not). Returns a detection not reported yet, if any.
+    pub fn tick(&mut self, now_us: u64) -> Option<Detection> {
+        if let Some(last) = self.last_sample_us {
+            if self.telemetry == Telemetry::Ok && now_us.saturating_sub(last) > self.timeout_us {
+                self.lose();
+            }
+        }
+        self.next_unreported()
+    }
+
+    /// An ESC_STATUS arrived; `command_rad_s` is what the controller last sent.
+    /// Returns at most one new detection; others that fired at the same time follow on the next
+    /// calls to `update`, `update_flags` or `tick`.
+    pub fn update(&mut self, command_rad_s: &[f64; 4], s: &EscSample) -> Option<Detection> {
+        let t = s.time_us;
+        if self.last_seen_us.is_some_and(|last| t <= last) {
+            self.counters.stale += 1;
+            return self.next_unreported();
+        }
+        self.last_seen_us = Some(t);
+        let mut valid = [true; 4];
+        for i in 0..4 {
+            for v in [command_rad_s[i], s.speed_rad_s[i], s.current_a[i]] {
+                if !v.is_finite() {
+                    self.counters.non_finite += 1;
+                    valid[i] = false;
+                }
+            }
+        }
+        // A sample of all zeros while motors should turn is a dead link, not four dead motors.
+        let asked = (0..4).any(|i| valid[i] && command_rad_s[i] > self.cfg.rpm.min_command_rad_s);
+        let all_zero = s.speed_rad_s.iter().chain(&s.current_a).all(|&v| v == 0.0);
+        if asked && all_zero {
+            self.counters.zeroed += 1;
+            return self.tick(t);
+        }
+        let dt = match self.last_sample_us {
+            Some(last) if t - last <= self.timeout_us && self.telemetry == Telemetry::Ok => {
+                (t - last) as f64 * 1e-6
+            }
+            last => {
+                // First sample, or resuming after a gap: restart the lag model and the cues.
+                if last.is_some() && self.telemetry == Telemetry::Ok {
+                    self.counters.dropouts += 1;
+                }
+                self.restart();
+                0.0
+            }
+        };
+        self.last_sample_us = Some(t);
+        self.telemetry = Telemetry::Ok;
+        let alpha = 1.0 - (-dt / self.cfg.motor_time_constant_s).exp();
+        let i0 = self.vehicle.esc.no_load_current_a;
+        for i in 0..4 {
+            if !valid[i] {
+                continue;
+            }
+            let cmd = command_rad_s[i].max(0.0);
+            let w = s.speed_rad_s[i];
+            let m = &mut self.motors[i];
+            // Start the lag from what the motor does now, within [0, command].
+            let lagged = match m.expected {
+                Some(e) => e + alpha * (cmd - e),
+                None => w.clamp(0.0, cmd),
+            };
+            m.expected = Some(lagged);
+            if m.failed.is_some() {
+                continue;
+            }
+            // The motor cannot be expected faster than either its command or the lag.
+            let expected = lagged.min(cmd);
+            let rpm_judged = expected > self.cfg.rpm.min_command_rad_s;
+            let rpm_low = rpm_judged && w < self.cfg.rpm.ratio * expected;
+            // Current follows the actual speed; deceleration draws less, so never expect more
+            // than the measured speed's load.
+            let load = self.vehicle.expected_current_a(expected.min(w)) - i0;
+            let current_judged = load >= self.cfg.current.min_load_current_a;
+            let current_low =
+                current_judged && s.current_a[i] - i0 < self.cfg.current.load_fraction * load;
+            if m.rpm.update(rpm_low, t, self.rpm_us) {
+                m.failed = Some(detection(i, Cause::RpmCollapse, t));
+            } else if m.current.update(current_low, t, self.current_us) {
+                m.failed = Some(detection(i, Cause::CurrentCollapse, t));
+            }
+        }
+        self.next_unreported()
+    }
+
+    /// An ESC_INFO arrived; `command_rad_s` is what the controller last sent.
+    pub fn update_flags(&mut self, command_rad_s: &[f64; 4], f: &EscFlags) -> Option<Detection> {
+        let t = f.time_us;
+        if self.last_flags_us.is_some_and(|last| t <= last) {
+            self.counters.stale += 1;
+            return self.next_unreported();
+        }
+        // After a gap in ESC_INFO the flag cue restarts, like the others after a dropout.
+        let gap = self
+            .last_flags_us
+            .is_none_or(|last| t - last > self.timeout_us);
+        self.last_flags_us = Some(t);
+        for (i, (m, &cmd)) in self.motors.iter_mut().zip(command_rad_s).enumerate() {
+            if gap {
+                m.flag = Persist::default();
+            }
+            if !cmd.is_finite() {
+                self.counters.non_finite += 1;
+                continue;
+            }
+            if m.failed.is_some() {
+                continue;
+            }
+            let asked = cmd > self.cfg.flag.min_command_rad_s;
+            let flagged = f.failure_flags[i] & self.cfg.flag.mask != 0 || !f.online[i];
+            if m.flag.update(asked && flagged, t, self.flag_us) {
+                m.failed = Some(detection(i, Cause::Flag, t));
+            }
+        }
+        self.next_unreported()
+    }
+
+    fn lose(&mut self) {
+        self.telemetry = Telemetry::Lost;
+        self.counters.dropouts += 1;
+        self.restart();
+    }
+
+    fn restart(&mut self) {
+        for m in &mut self.motors {
+            m.expected = None;
+            m.reset_cues();
+        }
+    }
+
+    fn next_unreported(&mut self) -> Option<Detection> {
+        let m = self
+            .motors
+            .iter_mut()
+            .find(|m| m.failed.is_some() && !m.reported)?;
+        m.reported = true;
+        m.failed
+    }
+}
+
+fn detection(index: usize, cause: Cause, time_us: u64) -> Detection {
+    Detection {
+        motor: index as u8 + 1,
+        cause,
+        time_us,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::plant::{MotorHealth, Plant};
+    use crate::flight::rotors::invert_quad;
+    use crate::flight::state::State;
+    use nalgebra::Vector3;
+    use std::path::Path;
+
+    fn root(file: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(file)
+    }
+
+    fn vehicle() -> Vehicle {
+        crate::config::load(&root("config/pelican.toml")).expect("pelican.toml")
+    }
+
+    fn config() -> DetectorConfig {
+        crate::config::load(&root("config/detector.toml")).expect("detector.toml")
+    }
+
+    const PLANT_DT: f64 = 1e-3;
+    /// ESC telemetry at 100 Hz, in plant steps.
+    const ESC_EVERY: u64 = 10;
+
+    /// The real plant hovering open loop on `invert_quad`'s hover speeds, with ESC telemetry
+    /// synthesised from it.
+    struct Rig {
+        plant: Plant,
+        det: Detector,
+        cmd: [f64; 4],
+        step: u64,
+    }
+
+    impl Rig {
+        fn new() -> Self {
+            let v = vehicle();
+            let cmd = invert_quad(&v, v.weight_n(), &Vector3::zeros()).speeds;
+            let plant = Plant::new(
+                v.clone(),
+                State::at_rest(Vector3::new(0.0, 0.0, -10.0)),
+                false,
+            );
+            Self {
+                det: Detector::new(&config(), &v),
+                plant,
+                cmd,
+                step: 0,
+            }
+        }
+
+        fn time_us(&self) -> u64 {
+            self.step * 1000
+        }
+
+        fn sample(&self) -> EscSample {
+            let mut current_a = [0.0; 4];
+            for (i, c) in current_a.iter_mut().enumerate() {
+                *c = self.plant.motor_current_a(i);
+            }
+            EscSample {
+                time_us: self.time_us(),
+                speed_rad_s: *self.plant.rotor_speeds(),
+                current_a,
+            }
+        }
+
+        /// A motor stopped by the plant reports ESC_FAILURE_GENERIC and goes offline (SPEC §8).
+        fn flags(&self) -> EscFlags {
+            let mut f = EscFlags {
+                time_us: self.time_us(),
+                failure_flags: [0; 4],
+                online: [true; 4],
+            };
+            for (i, h) in self.plant.health().iter().enumerate() {
+                if *h == MotorHealth::Off {
+                    f.failure_flags[i] = 64;
+                    f.online[i] = false;
+                }
+            }
+            f
+        }
+
+        /// Run for `seconds`; return the first detection.
+        fn run(&mut self, seconds: f64, with_flags: bool) -> Option<Detection> {
+            let mut first = None;
+            for _ in 0..(seconds / PLANT_DT).round() as u64 {
+                self.plant.step(&self.cmd, PLANT_DT);
+                self.step += 1;
+                if self.step.is_multiple_of(ESC_EVERY) {
+                    let s = self.sample();
+                    let d = self.det.update(&self.cmd, &s);
+                    let f = if with_flags {
+                        self.det.update_flags(&self.cmd, &self.flags())
+                    } else {
+                        None
+                    };
+                    first = first.or(d).or(f);
+                }
+            }
+            first
+        }
+    }
+
+    #[test]
+    fn shipped_config_is_valid() {
+        config().validate().expect("valid");
+    }
+
+    #[test]
+    fn hover_does_not_alarm() {
+        let mut rig = Rig::new();
+        assert_eq!(rig.run(5.0, true), None);
+        let st = rig.det.status();
+        assert_eq!(st.telemetry, Telemetry::Ok);
+        assert_eq!(st.motors, [MotorState::Ok; 4]);
+    }
+
+    #[test]
+    fn motor_off_is_detected_within_50_ms() {
+        let mut rig = Rig::new();
+        assert_eq!(rig.run(1.0, true), None);
+        // Fail between two samples, the worst phase for the latency.
+        rig.run(0.001, true);
+        let t_fail = rig.time_us();
+        rig.plant.set_health(2, MotorHealth::Off);
+        let d = rig.run(0.2, true).expect("detected");
+        let latency = d.time_us - t_fail;
+        eprintln!("motor off: {:?}, latency {} ms", d, latency as f64 / 1e3);
+        assert_eq!(d.motor, 3);
+        assert!(latency <= 50_000, "latency {latency} µs");
+        assert!(matches!(rig.det.status().motors[2], MotorState::Failed(_)));
+    }
+
+    #[test]
+    fn motor_off_without_flags_is_an_rpm_collapse() {
+        let mut rig = Rig::new();
+        rig.run(1.0, false);
+        rig.run(0.001, false);
+        let t_fail = rig.time_us();
+        rig.plant.set_health(0, MotorHealth::Off);
+        let d = rig.run(0.2, false).expect("detected");
+        let latency = d.time_us - t_fail;
+        eprintln!(
+            "motor off, no flags: {:?}, latency {} ms",
+            d,
+            latency as f64 / 1e3
+        );
+        assert_eq!((d.motor, d.cause), (1, Cause::RpmCollapse));
+        assert!(latency <= 50_000, "latency {latency} µs");
+    }
+
+    #[test]
+    fn lost_propeller_is_detected_within_150_ms() {
+        let mut rig = Rig::new();
+        assert_eq!(rig.run(1.0, true), None);
+        rig.run(0.001, true);
+        let t_fail = rig.time_us();
+        rig.plant.set_health(1, MotorHealth::PropLost);
+        let d = rig.run(0.3, true).expect("detected");
+        let latency = d.time_us - t_fail;
+        eprintln!("prop lost: {:?}, latency {} ms", d, latency as f64 / 1e3);
+        assert_eq!((d.motor, d.cause), (2, Cause::CurrentCollapse));
+        assert!(latency <= 150_000, "latency {latency} µs");
+    }
+
+    #[test]
+    fn lost_propeller_at_low_throttle_is_detected() {
+        let mut rig = Rig::new();
+        rig.cmd = [250.0; 4];
+        assert_eq!(rig.run(1.0, true), None);
+        rig.run(0.001, true);
+        let t_fail = rig.time_us();
+        rig.plant.set_health(3, MotorHealth::PropLost);
+        let d = rig.run(0.3, true).expect("detected");
+        let latency = d.time_us - t_fail;
+        eprintln!(
+            "prop lost at 250 rad/s: {:?}, latency {} ms",
+            d,
+            latency as f64 / 1e3
+        );
+        assert_eq!((d.motor, d.cause), (4, Cause::CurrentCollapse));
+        assert!(latency <= 150_000, "latency {latency} µs");
+    }
+
+    #[test]
+    fn nominal_flight_does_not_alarm() {
+        use crate::flight::quad::{QuadController, QuadGains, QuadTarget};
+        let v = vehicle();
+        let gains: QuadGains = crate::config::load(&root("config/quad.toml")).expect("quad.toml");
+        let mut ctl = QuadController::new(&gains, &v, 0.01);
+        let mut rig = Rig::new();
+        let targets = [
+            QuadTarget {
+                position: Vector3::new(10.0, 0.0, -10.0),
+                yaw: 0.0,
+            },
+            QuadTarget {
+                position: Vector3::new(10.0, 8.0, -3.0),
+                yaw: 1.5,
+            },
+            QuadTarget {
+                position: Vector3::new(0.0, 0.0, -12.0),
+                yaw: -1.5,
+            },
+        ];
+        for k in 0..3000usize {
+            let target = targets[k / 1000];
+            let out = ctl.step(rig.plant.state(), &target);
+            rig.cmd = out.speeds;
+            assert_eq!(rig.run(0.01, true), None);
+        }
+    }
+
+    #[test]
+    fn a_second_failure_is_reported_too() {
+        let mut rig = Rig::new();
+        rig.run(1.0, true);
+        rig.plant.set_health(1, MotorHealth::PropLost);
+        let d1 = rig.run(0.3, true).expect("first");
+        rig.plant.set_health(0, MotorHealth::Off);
+        let d2 = rig.run(0.3, true).expect("second");
+        assert_eq!((d1.motor, d2.motor), (2, 1));
+        // The first stays latched and is not reported again.
+        assert_eq!(rig.run(0.5, true), None);
+        assert!(rig.det.detections()[1].is_some());
+    }
+
+    /// Motor speed through a first-order lag of `tau` behind the command, current from the
+    /// vehicle's motor model at that speed, sampled at 100 Hz from a 1 kHz simulation.
+    fn lagged_motor_run(
+        det: &mut Detector,
+        v: &Vehicle,
+        profile: impl Fn(f64) -> f64,
+        tau: f64,
+        seconds: f64,
+        noise_a: f64,
+    ) -> Option<Detection> {
+        let mut w = [profile(0.0); 4];
+        let mut seed: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut noise = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            noise_a * ((seed % 2001) as f64 / 1000.0 - 1.0)
+        };
+        let mut cmd = [0.0; 4];
+        let mut first = None;
+        for k in 1..=(seconds / PLANT_DT).round() as u64 {
+            let t = k as f64 * PLANT_DT;
+            for (i, c) in cmd.iter_mut().enumerate() {
+                // Opposite motors move in opposition, as in a hard manoeuvre.
+                let phase = if i % 2 == 0 { 0.0 } else { 0.05 };
+                *c = profile(t - PLANT_DT + phase);
+            }
+            for i in 0..4 {
+                w[i] += (1.0 - (-PLANT_DT / tau).exp()) * (cmd[i] - w[i]);
+            }
+            if k % ESC_EVERY == 0 {
+                let mut current_a = [0.0; 4];
+                for i in 0..4 {
+                    current_a[i] = v.expected_current_a(w[i]) + noise();
+                }
+                let s = EscSample {
+                    time_us: k * 1000,
+                    speed_rad_s: w,
+                    current_a,
+                };
+                first = first.or(det.update(&cmd, &s));
+            }
+        }
+        first
+    }
+
+    #[test]
+    fn aggressive_square_wave_does_not_alarm() {
+        let v = vehicle();
+        let mut det = Detector::new(&config(), &v);
+        let square = |t: f64| {
+            if (t / 0.05).floor() as i64 % 2 == 0 {
+                300.0
+            } else {
+                800.0
+            }
+        };
+        assert_eq!(
+            lagged_motor_run(&mut det, &v, square, 0.03, 10.0, 0.3),
+            None
+        );
+        assert_eq!(det.status().motors, [MotorState::Ok; 4]);
+    }
+
+    #[test]
+    fn slower_motors_than_the_model_do_not_alarm() {
+        let v = vehicle();
+        let mut det = Detector::new(&config(), &v);
+        let square = |t: f64| {
+            if (t / 0.05).floor() as i64 % 2 == 0 {
+                300.0
+            } else {
+                800.0
+            }
+        };
+        assert_eq!(
+            lagged_motor_run(&mut det, &v, square, 0.05, 10.0, 0.3),
+            None
+        );
+    }
+
+    #[test]
+    fn low_throttle_descent_does_not_alarm() {
+        let v = vehicle();
+        let mut det = Detector::new(&config(), &v);
+        let descent = |t: f64| 250.0 + 20.0 * (t * 7.0).sin();
+        assert_eq!(
+            lagged_motor_run(&mut det, &v, descent, 0.03, 10.0, 0.3),
+            None
+        );
+        // And idling at the floor with a noisy current sensor.
+        let mut det = Detector::new(&config(), &v);
+        assert_eq!(
+            lagged_motor_run(&mut det, &v, |_| 120.0, 0.03, 5.0, 0.5),
+            None
+        );
+    }
+
+    #[test]
+    fn dropout_is_telemetry_lost_then_recovers() {
+        let mut rig = Rig::new();
+        assert_eq!(rig.run(1.0, true), None);
+        let last = rig.time_us();
+        // 1 s without ESC samples; the daemon still ticks with vehicle time at 100 Hz.
+        let mut lost_at = None;
+        for _ in 0..1000 {
+            rig.plant.step(&rig.cmd, PLANT_DT);
+            rig.step += 1;
+            if rig.step.is_multiple_of(ESC_EVERY) {
+                assert_eq!(rig.det.tick(rig.time_us()), None);
+                if lost_at.is_none() && rig.det.telemetry() == Telemetry::Lost {
+                    lost_at = Some(rig.time_us());
+                }
+            }
+        }
+        let lost_at = lost_at.expect("reported lost");
+        let timeout = micros(config().telemetry_timeout_s);
+        assert!(lost_at - last > timeout && lost_at - last <= timeout + 10_000);
+        assert_eq!(rig.det.status().motors, [MotorState::Unknown; 4]);
+        assert_eq!(rig.det.status().counters.dropouts, 1);
+        // Samples resume: Ok again at once, no alarm.
+        assert_eq!(rig.run(0.01, true), None);
+        assert_eq!(rig.det.telemetry(), Telemetry::Ok);
+        assert_eq!(rig.run(2.0, true), None);
+        assert_eq!(rig.det.status().motors, [MotorState::Ok; 4]);
+    }
+
+    #[test]
+    fn zeroed_and_stale_samples_are_not_failures() {
+        let mut rig = Rig::new();
+        rig.run(1.0, true);
+        let t0 = rig.time_us();
+        let zero = EscSample {
+            time_us: t0,
+            speed_rad_s: [0.0; 4],
+            current_a: [0.0; 4],
+        };
+        let mut lost = false;
+        for k in 1..=100 {
+            let z = EscSample {
+                time_us: t0 + k * 10_000,
+                ..zero
+            };
+            assert_eq!(rig.det.update(&rig.cmd, &z), None);
+            // A stale repeat of the same sample.
+            assert_eq!(rig.det.update(&rig.cmd, &z), None);
+            lost |= rig.det.telemetry() == Telemetry::Lost;
+        }
+        assert!(lost);
+        let c = rig.det.status().counters;
+        assert_eq!((c.zeroed, c.stale), (100, 100));
+    }
+
+    #[test]
+    fn non_finite_inputs_are_ignored_and_counted() {
+        let mut rig = Rig::new();
+        rig.run(1.0, true);
+        for k in 1..=50 {
+            let mut s = rig.sample();
+            s.time_us += k * 10_000;
+            s.speed_rad_s[0] = f64::NAN;
+            s.current_a[1] = f64::INFINITY;
+            let mut cmd = rig.cmd;
+            cmd[2] = f64::NAN;
+            assert_eq!(rig.det.update(&cmd, &s), None);
+        }
+        assert_eq!(rig.det.status().counters.non_finite, 150);
+        assert_eq!(rig.det.status().motors, [MotorState::Ok; 4]);
+    }
+
+    #[test]
+    fn a_stopped_motor_that_is_not_asked_to_turn_is_not_a_failure() {
+        let mut rig = Rig::new();
+        rig.run(0.5, true);
+        // Birotor mode: motor 4 switched off on purpose, the plant still reports it offline.
+        rig.cmd[3] = 0.0;
+        rig.plant.set_health(3, MotorHealth::Off);
+        assert_eq!(rig.run(1.0, true), None);
+    }
+}
