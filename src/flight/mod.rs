@@ -10,4 +10,5 @@ pub mod plant;
 pub mod quad;
 pub mod rotors;
 pub mod state;
+pub mod supervisor;
 pub mod vehicle;

@@ -1,0 +1,562 @@
+//! The emergency controller's mode logic, as a pure state machine stepped in vehicle time.
+//!
+//! NOMINAL flies the quadrotor (or only watches, beside an autopilot); a detected motor failure
+//! switches the opposite motor off and flies the surviving pair's birotor law along the emergency
+//! landing plan to touchdown (LANDED, motors off). A failure of a flying motor in birotor flight,
+//! or a tilt past the limit, terminates (all motors off).
+use super::detector::{Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, Telemetry};
+use super::law::{Law, LawKind, LawsConfig, Reference};
+use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
+use super::quad::{QuadController, QuadGains, QuadTarget};
+use super::rotors::{invert_pair, invert_quad, Pair};
+use super::state::State;
+use super::vehicle::Vehicle;
+use crate::config::{positive, KeyError, Validate};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NominalRole {
+    /// The daemon flies the quadrotor (SITL, HIL).
+    #[default]
+    Fly,
+    /// Beside an autopilot that flies nominally: no actuator output until a failure.
+    Monitor,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// No valid state yet.
+    #[default]
+    Waiting,
+    Nominal,
+    Emergency,
+    Landed,
+    Terminated,
+}
+
+impl Mode {
+    /// HEARTBEAT `custom_mode`.
+    pub fn number(self) -> u32 {
+        match self {
+            Mode::Waiting => 0,
+            Mode::Nominal => 1,
+            Mode::Emergency => 2,
+            Mode::Landed => 3,
+            Mode::Terminated => 4,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Waiting => "WAITING",
+            Mode::Nominal => "NOMINAL",
+            Mode::Emergency => "EMERGENCY",
+            Mode::Landed => "LANDED",
+            Mode::Terminated => "TERMINATED",
+        }
+    }
+}
+
+/// Touchdown: slow and no descent progress for a while.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TouchdownConfig {
+    pub max_vertical_speed_m_s: f64,
+    pub hold_s: f64,
+    /// Descent smaller than this counts as no progress.
+    pub progress_m: f64,
+}
+
+/// What to do without fresh state (judged on the wall clock by the shell).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StaleConfig {
+    /// Report and hold hover thrust with zero torque after this long.
+    pub report_after_s: f64,
+    /// Then a slow open-loop descent after this long.
+    pub descend_after_s: f64,
+    /// Thrust during that descent, as a fraction of the weight.
+    pub descent_thrust_fraction: f64,
+}
+
+/// Start in EMERGENCY with a named failed motor and an explicit reference (the case study over
+/// the wire): legs from the first state's position, then a hold; no final descent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExplicitStart {
+    pub failed_motor: u8,
+    pub legs: Vec<ExplicitLeg>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExplicitLeg {
+    pub to_m: [f64; 3],
+    pub duration_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    #[serde(default)]
+    pub nominal: NominalRole,
+    /// The birotor law to fly after a failure.
+    pub law: LawKind,
+    /// NED z of the ground under the vehicle.
+    pub ground_z_m: f64,
+    pub landing: LandingLimits,
+    pub touchdown: TouchdownConfig,
+    /// Tilt beyond which birotor flight is given up (all motors off).
+    pub terminate_tilt_deg: f64,
+    pub stale: StaleConfig,
+    #[serde(default)]
+    pub start: Option<ExplicitStart>,
+}
+
+impl Validate for SupervisorConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        crate::config::finite("ground_z_m", &[self.ground_z_m])?;
+        self.landing.validate().map_err(|e| e.within("landing"))?;
+        positive("touchdown.max_vertical_speed_m_s", self.touchdown.max_vertical_speed_m_s)?;
+        positive("touchdown.hold_s", self.touchdown.hold_s)?;
+        positive("touchdown.progress_m", self.touchdown.progress_m)?;
+        positive("terminate_tilt_deg", self.terminate_tilt_deg)?;
+        positive("stale.report_after_s", self.stale.report_after_s)?;
+        if self.stale.descend_after_s <= self.stale.report_after_s {
+            return Err(KeyError::new("stale.descend_after_s", "must be after stale.report_after_s"));
+        }
+        positive("stale.descent_thrust_fraction", self.stale.descent_thrust_fraction)?;
+        if let Some(s) = &self.start {
+            if Pair::surviving(s.failed_motor).is_none() {
+                return Err(KeyError::new("start.failed_motor", "must be a motor number 1-4"));
+            }
+            for (i, l) in s.legs.iter().enumerate() {
+                crate::config::finite(&format!("start.legs[{i}].to_m"), &l.to_m)?;
+                positive(&format!("start.legs[{i}].duration_s"), l.duration_s)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Something the ground station should hear about.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    Mode(Mode),
+    /// A failure detected; `off` is the motor switched off with it (None if none was).
+    Failure {
+        detection: Detection,
+        off: Option<u8>,
+        pair: Option<Pair>,
+        law: LawKind,
+    },
+    /// The emergency landing plan: where it will touch down.
+    Plan { landing: Vector3<f64> },
+    Terminated(Termination),
+    Touchdown,
+    Telemetry(Telemetry),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    FlyingMotorFailed(u8),
+    Tilt,
+}
+
+/// A small fixed queue of events, so that a step allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Events {
+    items: [Option<Event>; 6],
+    len: usize,
+}
+
+impl Events {
+    fn push(&mut self, e: Event) {
+        if self.len < self.items.len() {
+            self.items[self.len] = Some(e);
+            self.len += 1;
+        }
+    }
+    pub fn iter(&self) -> impl Iterator<Item = &Event> {
+        self.items[..self.len].iter().flatten()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// One answer to the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    pub speeds: [f64; 4],
+    pub armed: bool,
+    /// Whether to send it at all (nothing in monitor role before a failure, nor while waiting).
+    pub send: bool,
+    pub saturated: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: SupervisorConfig,
+    vehicle: Vehicle,
+    laws: LawsConfig,
+    period_s: f64,
+    mode: Mode,
+    detector: Detector,
+    quad: QuadController,
+    target: Option<QuadTarget>,
+    law: Option<Law>,
+    pair: Option<Pair>,
+    plan: Option<(u64, Trajectory)>,
+    last: Command,
+    last_time_us: Option<u64>,
+    progress: Option<(f64, u64)>,
+    telemetry: Telemetry,
+    detections: [Option<Detection>; 4],
+}
+
+impl Supervisor {
+    pub fn new(
+        cfg: SupervisorConfig,
+        vehicle: &Vehicle,
+        laws: &LawsConfig,
+        quad: &QuadGains,
+        detector: &DetectorConfig,
+        period_s: f64,
+    ) -> Self {
+        Self {
+            vehicle: vehicle.clone(),
+            laws: laws.clone(),
+            period_s,
+            mode: Mode::Waiting,
+            detector: Detector::new(detector, vehicle),
+            quad: QuadController::new(quad, vehicle, period_s),
+            target: None,
+            law: None,
+            pair: None,
+            plan: None,
+            last: Command::default(),
+            last_time_us: None,
+            progress: None,
+            telemetry: Telemetry::Waiting,
+            detections: [None; 4],
+            cfg,
+        }
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+    pub fn pair(&self) -> Option<Pair> {
+        self.pair
+    }
+    pub fn law_kind(&self) -> LawKind {
+        self.cfg.law
+    }
+    pub fn telemetry(&self) -> Telemetry {
+        self.telemetry
+    }
+    pub fn detections(&self) -> &[Option<Detection>; 4] {
+        &self.detections
+    }
+    pub fn last_command(&self) -> &Command {
+        &self.last
+    }
+    pub fn plan(&self) -> Option<&Trajectory> {
+        self.plan.as_ref().map(|(_, t)| t)
+    }
+    pub fn detector(&self) -> &Detector {
+        &self.detector
+    }
+
+    /// A new position target for nominal flight (NED), keeping the current yaw target.
+    pub fn set_target(&mut self, position: Vector3<f64>) {
+        let yaw = self.target.map(|t| t.yaw).unwrap_or(0.0);
+        self.target = Some(QuadTarget { position, yaw });
+    }
+
+    /// ESC_STATUS (or ESC_TELEMETRY_1_TO_4) arrived.
+    pub fn on_esc(&mut self, s: &EscSample) -> Events {
+        let mut ev = Events::default();
+        let d = self.detector.update(&self.last.speeds, s);
+        self.after_detector(d, &mut ev);
+        ev
+    }
+
+    /// ESC_INFO arrived.
+    pub fn on_esc_flags(&mut self, f: &EscFlags) -> Events {
+        let mut ev = Events::default();
+        let d = self.detector.update_flags(&self.last.speeds, f);
+        self.after_detector(d, &mut ev);
+        ev
+    }
+
+    fn after_detector(&mut self, d: Option<Detection>, ev: &mut Events) {
+        if let Some(d) = d {
+            self.on_failure(d, ev);
+        }
+        let t = self.detector.telemetry();
+        if t != self.telemetry {
+            self.telemetry = t;
+            ev.push(Event::Telemetry(t));
+        }
+    }
+
+    fn set_mode(&mut self, m: Mode, ev: &mut Events) {
+        if m != self.mode {
+            self.mode = m;
+            ev.push(Event::Mode(m));
+        }
+    }
+
+    fn on_failure(&mut self, d: Detection, ev: &mut Events) {
+        let idx = usize::from(d.motor.saturating_sub(1)).min(3);
+        if self.detections[idx].is_some() {
+            return;
+        }
+        self.detections[idx] = Some(d);
+        match self.mode {
+            Mode::Nominal => {
+                let Some(pair) = Pair::surviving(d.motor) else {
+                    return;
+                };
+                let off = Pair::opposite(d.motor);
+                ev.push(Event::Failure {
+                    detection: d,
+                    off: Some(off),
+                    pair: Some(pair),
+                    law: self.cfg.law,
+                });
+                self.pair = Some(pair);
+                self.law = Some(Law::new(self.cfg.law, &self.laws, &self.vehicle, pair, self.period_s));
+                // The plan is made at the next state, from where the vehicle is then.
+                self.plan = None;
+                self.set_mode(Mode::Emergency, ev);
+            }
+            Mode::Emergency => {
+                let flying = self.pair.is_some_and(|p| p.is_active(idx));
+                ev.push(Event::Failure {
+                    detection: d,
+                    off: None,
+                    pair: self.pair,
+                    law: self.cfg.law,
+                });
+                if flying {
+                    self.terminate(Termination::FlyingMotorFailed(d.motor), ev);
+                }
+            }
+            Mode::Waiting | Mode::Landed | Mode::Terminated => {
+                // On the ground the motors stay off; just say so.
+                ev.push(Event::Failure {
+                    detection: d,
+                    off: None,
+                    pair: None,
+                    law: self.cfg.law,
+                });
+            }
+        }
+    }
+
+    fn terminate(&mut self, why: Termination, ev: &mut Events) {
+        self.law = None;
+        self.last = Command {
+            speeds: [0.0; 4],
+            armed: false,
+            send: true,
+            saturated: false,
+        };
+        ev.push(Event::Terminated(why));
+        self.set_mode(Mode::Terminated, ev);
+    }
+
+    /// One control step on an accepted state at vehicle time `time_us`.
+    pub fn step(&mut self, time_us: u64, state: &State) -> (Command, Events) {
+        let mut ev = Events::default();
+        if self.last_time_us.is_some_and(|t| time_us <= t) && self.mode != Mode::Waiting {
+            // Not newer than the last: answer the same again (a re-sent state in lockstep).
+            return (self.last, ev);
+        }
+        self.last_time_us = Some(time_us);
+        if let Some(d) = self.detector.tick(time_us) {
+            self.on_failure(d, &mut ev);
+        }
+        let t = self.detector.telemetry();
+        if t != self.telemetry {
+            self.telemetry = t;
+            ev.push(Event::Telemetry(t));
+        }
+        if self.mode == Mode::Waiting {
+            self.start(time_us, state, &mut ev);
+        }
+        let cmd = match self.mode {
+            Mode::Waiting => Command::default(),
+            Mode::Nominal => self.nominal(state),
+            Mode::Emergency => self.emergency(time_us, state, &mut ev),
+            Mode::Landed | Mode::Terminated => Command {
+                speeds: [0.0; 4],
+                armed: false,
+                send: true,
+                saturated: false,
+            },
+        };
+        self.last = cmd;
+        (cmd, ev)
+    }
+
+    fn start(&mut self, time_us: u64, state: &State, ev: &mut Events) {
+        let yaw = state.euler().z;
+        self.target = Some(QuadTarget {
+            position: state.position,
+            yaw,
+        });
+        if let Some(s) = self.cfg.start.clone() {
+            let pair = Pair::surviving(s.failed_motor).unwrap_or(Pair::Pitch13);
+            self.pair = Some(pair);
+            self.law = Some(Law::new(self.cfg.law, &self.laws, &self.vehicle, pair, self.period_s));
+            let legs: Vec<(f64, Boundary)> = s
+                .legs
+                .iter()
+                .map(|l| (l.duration_s, Boundary::rest(Vector3::from(l.to_m))))
+                .collect();
+            let traj = Trajectory::new(0.0, Boundary::rest(state.position), &legs, Tail::Hold);
+            ev.push(Event::Plan {
+                landing: traj.end().position,
+            });
+            self.plan = Some((time_us, traj));
+            let idx = usize::from(s.failed_motor - 1);
+            let d = Detection {
+                motor: s.failed_motor,
+                cause: Cause::Flag,
+                time_us,
+            };
+            self.detections[idx] = Some(d);
+            self.set_mode(Mode::Emergency, ev);
+        } else {
+            self.set_mode(Mode::Nominal, ev);
+        }
+    }
+
+    fn nominal(&mut self, state: &State) -> Command {
+        let target = self.target.unwrap_or(QuadTarget {
+            position: state.position,
+            yaw: 0.0,
+        });
+        let out = self.quad.step(state, &target);
+        Command {
+            speeds: out.speeds,
+            armed: true,
+            send: self.cfg.nominal == NominalRole::Fly,
+            saturated: out.saturated,
+        }
+    }
+
+    fn emergency(&mut self, time_us: u64, state: &State, ev: &mut Events) -> Command {
+        if state.tilt() > self.cfg.terminate_tilt_deg.to_radians() {
+            self.terminate(Termination::Tilt, ev);
+            return self.last;
+        }
+        if self.plan.is_none() {
+            let drag = Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
+            let traj = emergency_landing(
+                0.0,
+                state.position,
+                state.velocity,
+                self.cfg.ground_z_m,
+                drag,
+                &self.cfg.landing,
+                true,
+            );
+            ev.push(Event::Plan {
+                landing: Vector3::new(traj.end().position.x, traj.end().position.y, self.cfg.ground_z_m),
+            });
+            self.plan = Some((time_us, traj));
+            self.progress = None;
+        }
+        let (t0, traj) = match &self.plan {
+            Some(p) => (p.0, &p.1),
+            None => return self.last,
+        };
+        let t = time_us.saturating_sub(t0) as f64 * 1e-6;
+        let r: Reference = traj.reference(t);
+        let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
+        if descending && self.touched_down(time_us, state) {
+            ev.push(Event::Touchdown);
+            self.law = None;
+            self.set_mode(Mode::Landed, ev);
+            return Command {
+                speeds: [0.0; 4],
+                armed: false,
+                send: true,
+                saturated: false,
+            };
+        }
+        let Some(law) = self.law.as_mut() else {
+            return self.last;
+        };
+        let out = law.step(state, &r);
+        Command {
+            speeds: out.speeds,
+            armed: true,
+            send: true,
+            saturated: out.saturated,
+        }
+    }
+
+    fn touched_down(&mut self, time_us: u64, state: &State) -> bool {
+        let z = state.position.z;
+        let td = &self.cfg.touchdown;
+        match self.progress {
+            Some((z0, _)) if z > z0 + td.progress_m => self.progress = Some((z, time_us)),
+            None => self.progress = Some((z, time_us)),
+            _ => {}
+        }
+        let since = self
+            .progress
+            .map(|(_, t)| time_us.saturating_sub(t) as f64 * 1e-6)
+            .unwrap_or(0.0);
+        since >= td.hold_s && state.velocity.z.abs() < td.max_vertical_speed_m_s
+    }
+
+    /// What to send while no fresh state has come for `stale_s` of wall time: hover thrust with
+    /// zero torque, then a slow open-loop descent; nothing once landed or terminated.
+    pub fn stale_command(&mut self, stale_s: f64) -> Command {
+        let s = &self.cfg.stale;
+        let fraction = if stale_s >= s.descend_after_s {
+            s.descent_thrust_fraction
+        } else {
+            1.0
+        };
+        let u = self.vehicle.weight_n() * fraction;
+        let cmd = match self.mode {
+            Mode::Nominal if self.cfg.nominal == NominalRole::Fly => {
+                let q = invert_quad(&self.vehicle, u, &Vector3::zeros());
+                Command {
+                    speeds: q.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: q.saturated,
+                }
+            }
+            Mode::Emergency => match self.pair {
+                Some(pair) => {
+                    let p = invert_pair(&self.vehicle, pair, u, 0.0);
+                    Command {
+                        speeds: p.speeds,
+                        armed: true,
+                        send: true,
+                        saturated: p.saturated,
+                    }
+                }
+                None => self.last,
+            },
+            _ => Command {
+                send: self.mode != Mode::Waiting && self.cfg.nominal == NominalRole::Fly,
+                ..self.last
+            },
+        };
+        self.last = cmd;
+        cmd
+    }
+}
