@@ -5,3 +5,4 @@
 //! - [`sim`]: the offline simulator and its report.
 pub mod config;
 pub mod flight;
+pub mod link;
