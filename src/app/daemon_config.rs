@@ -58,7 +58,9 @@ impl Validate for DaemonConfig {
         self.laws.validate().map_err(|e| e.within("laws"))?;
         self.quad.validate().map_err(|e| e.within("quad"))?;
         self.detector.validate().map_err(|e| e.within("detector"))?;
-        self.supervisor.validate().map_err(|e| e.within("supervisor"))
+        self.supervisor
+            .validate()
+            .map_err(|e| e.within("supervisor"))
     }
 }
 

@@ -119,18 +119,30 @@ impl Validate for SupervisorConfig {
     fn validate(&self) -> Result<(), KeyError> {
         crate::config::finite("ground_z_m", &[self.ground_z_m])?;
         self.landing.validate().map_err(|e| e.within("landing"))?;
-        positive("touchdown.max_vertical_speed_m_s", self.touchdown.max_vertical_speed_m_s)?;
+        positive(
+            "touchdown.max_vertical_speed_m_s",
+            self.touchdown.max_vertical_speed_m_s,
+        )?;
         positive("touchdown.hold_s", self.touchdown.hold_s)?;
         positive("touchdown.progress_m", self.touchdown.progress_m)?;
         positive("terminate_tilt_deg", self.terminate_tilt_deg)?;
         positive("stale.report_after_s", self.stale.report_after_s)?;
         if self.stale.descend_after_s <= self.stale.report_after_s {
-            return Err(KeyError::new("stale.descend_after_s", "must be after stale.report_after_s"));
+            return Err(KeyError::new(
+                "stale.descend_after_s",
+                "must be after stale.report_after_s",
+            ));
         }
-        positive("stale.descent_thrust_fraction", self.stale.descent_thrust_fraction)?;
+        positive(
+            "stale.descent_thrust_fraction",
+            self.stale.descent_thrust_fraction,
+        )?;
         if let Some(s) = &self.start {
             if Pair::surviving(s.failed_motor).is_none() {
-                return Err(KeyError::new("start.failed_motor", "must be a motor number 1-4"));
+                return Err(KeyError::new(
+                    "start.failed_motor",
+                    "must be a motor number 1-4",
+                ));
             }
             for (i, l) in s.legs.iter().enumerate() {
                 crate::config::finite(&format!("start.legs[{i}].to_m"), &l.to_m)?;
@@ -153,7 +165,9 @@ pub enum Event {
         law: LawKind,
     },
     /// The emergency landing plan: where it will touch down.
-    Plan { landing: Vector3<f64> },
+    Plan {
+        landing: Vector3<f64>,
+    },
     Terminated(Termination),
     Touchdown,
     Telemetry(Telemetry),
@@ -330,7 +344,13 @@ impl Supervisor {
                     law: self.cfg.law,
                 });
                 self.pair = Some(pair);
-                self.law = Some(Law::new(self.cfg.law, &self.laws, &self.vehicle, pair, self.period_s));
+                self.law = Some(Law::new(
+                    self.cfg.law,
+                    &self.laws,
+                    &self.vehicle,
+                    pair,
+                    self.period_s,
+                ));
                 // The plan is made at the next state, from where the vehicle is then.
                 self.plan = None;
                 self.set_mode(Mode::Emergency, ev);
@@ -414,7 +434,13 @@ impl Supervisor {
         if let Some(s) = self.cfg.start.clone() {
             let pair = Pair::surviving(s.failed_motor).unwrap_or(Pair::Pitch13);
             self.pair = Some(pair);
-            self.law = Some(Law::new(self.cfg.law, &self.laws, &self.vehicle, pair, self.period_s));
+            self.law = Some(Law::new(
+                self.cfg.law,
+                &self.laws,
+                &self.vehicle,
+                pair,
+                self.period_s,
+            ));
             let legs: Vec<(f64, Boundary)> = s
                 .legs
                 .iter()
@@ -469,7 +495,11 @@ impl Supervisor {
                 true,
             );
             ev.push(Event::Plan {
-                landing: Vector3::new(traj.end().position.x, traj.end().position.y, self.cfg.ground_z_m),
+                landing: Vector3::new(
+                    traj.end().position.x,
+                    traj.end().position.y,
+                    self.cfg.ground_z_m,
+                ),
             });
             self.plan = Some((time_us, traj));
             self.progress = None;
