@@ -101,6 +101,13 @@ pub fn load_table(path: &Path) -> Result<toml::Table, ConfigError> {
 }
 
 fn load_table_depth(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+    let mut table = read_raw(path, depth)?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    resolve_includes(&mut table, dir, path, depth)?;
+    Ok(table)
+}
+
+fn read_raw(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
     if depth > 8 {
         return Err(ConfigError::Parse {
             path: path.to_path_buf(),
@@ -111,14 +118,12 @@ fn load_table_depth(path: &Path, depth: usize) -> Result<toml::Table, ConfigErro
         path: path.to_path_buf(),
         source,
     })?;
-    let mut table: toml::Table = text
+    let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| ConfigError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    resolve_includes(&mut table, dir, path, depth)?;
     Ok(table)
 }
 
@@ -185,13 +190,15 @@ pub fn load_with<T: DeserializeOwned + Validate>(
     path: &Path,
     sets: &[String],
 ) -> Result<T, ConfigError> {
-    let mut table = load_table(path)?;
+    // The overrides act as if written in the file, so `laws.file=other.toml` swaps an include.
+    let mut table = read_raw(path, 0)?;
     for s in sets {
         set(&mut table, s).map_err(|message| ConfigError::Parse {
             path: path.to_path_buf(),
             message: format!("--set {s}: {message}"),
         })?;
     }
+    resolve_includes(&mut table, path.parent().unwrap_or(Path::new(".")), path, 0)?;
     parse(table, path)
 }
 

@@ -291,6 +291,11 @@ impl Supervisor {
         self.target = Some(QuadTarget { position, yaw });
     }
 
+    /// The position nominal flight is holding or flying to.
+    pub fn target(&self) -> Option<Vector3<f64>> {
+        self.target.map(|t| t.position)
+    }
+
     /// ESC_STATUS (or ESC_TELEMETRY_1_TO_4) arrived.
     pub fn on_esc(&mut self, s: &EscSample) -> Events {
         let mut ev = Events::default();
@@ -427,8 +432,9 @@ impl Supervisor {
 
     fn start(&mut self, time_us: u64, state: &State, ev: &mut Events) {
         let yaw = state.euler().z;
+        let target = self.target.map(|t| t.position).unwrap_or(state.position);
         self.target = Some(QuadTarget {
-            position: state.position,
+            position: target,
             yaw,
         });
         if let Some(s) = self.cfg.start.clone() {
