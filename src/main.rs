@@ -17,6 +17,12 @@ enum Command {
     Stability(app::study::StabilityArgs),
     /// Sweep the handover envelope: recovery from a tumbling, barely spinning start, and landing.
     Envelope(app::study::EnvelopeArgs),
+    /// The main job: SITL and daemon on loopback UDP, hover, motor failure, landing, summary.
+    Demo(app::demo::DemoArgs),
+    /// The emergency controller daemon on MAVLink over UDP.
+    Daemon(app::daemon::DaemonArgs),
+    /// The simulated vehicle on MAVLink over UDP.
+    Sitl(app::sitl::SitlArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -31,6 +37,9 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => app::simulate::main(a),
         Command::Stability(a) => app::study::stability_main(a),
         Command::Envelope(a) => app::study::envelope_main(a),
+        Command::Sitl(a) => app::sitl::main(a),
+        Command::Daemon(a) => app::daemon::main(a),
+        Command::Demo(a) => app::demo::main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

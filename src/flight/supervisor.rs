@@ -111,6 +111,10 @@ pub struct SupervisorConfig {
     /// Tilt beyond which birotor flight is given up (all motors off).
     pub terminate_tilt_deg: f64,
     pub stale: StaleConfig,
+    /// With `law = "pid"`: the PID is unstable at low spin (README "Stability"), so until the spin
+    /// reaches this the handover is flown by backstepping, then the PID takes over. 0 = never.
+    #[serde(default)]
+    pub pid_engage_spin_rad_s: f64,
     #[serde(default)]
     pub start: Option<ExplicitStart>,
 }
@@ -126,6 +130,7 @@ impl Validate for SupervisorConfig {
         positive("touchdown.hold_s", self.touchdown.hold_s)?;
         positive("touchdown.progress_m", self.touchdown.progress_m)?;
         positive("terminate_tilt_deg", self.terminate_tilt_deg)?;
+        crate::config::non_negative("pid_engage_spin_rad_s", self.pid_engage_spin_rad_s)?;
         positive("stale.report_after_s", self.stale.report_after_s)?;
         if self.stale.descend_after_s <= self.stale.report_after_s {
             return Err(KeyError::new(
@@ -169,6 +174,8 @@ pub enum Event {
         landing: Vector3<f64>,
     },
     Terminated(Termination),
+    /// The configured law took over from the hand-over law.
+    Engaged(LawKind),
     Touchdown,
     Telemetry(Telemetry),
 }
@@ -222,6 +229,8 @@ pub struct Supervisor {
     quad: QuadController,
     target: Option<QuadTarget>,
     law: Option<Law>,
+    /// Whether `law` is still the backstepping hand-over law of a PID configuration.
+    handover: bool,
     pair: Option<Pair>,
     plan: Option<(u64, Trajectory)>,
     last: Command,
@@ -229,6 +238,7 @@ pub struct Supervisor {
     progress: Option<(f64, u64)>,
     telemetry: Telemetry,
     detections: [Option<Detection>; 4],
+    reference: Option<Vector3<f64>>,
 }
 
 impl Supervisor {
@@ -249,6 +259,7 @@ impl Supervisor {
             quad: QuadController::new(quad, vehicle, period_s),
             target: None,
             law: None,
+            handover: false,
             pair: None,
             plan: None,
             last: Command::default(),
@@ -256,6 +267,7 @@ impl Supervisor {
             progress: None,
             telemetry: Telemetry::Waiting,
             detections: [None; 4],
+            reference: None,
             cfg,
         }
     }
@@ -268,6 +280,11 @@ impl Supervisor {
     }
     pub fn law_kind(&self) -> LawKind {
         self.cfg.law
+    }
+
+    /// The law flying now (the hand-over law until the configured one engages).
+    pub fn flying_law(&self) -> Option<LawKind> {
+        self.law.as_ref().map(Law::kind)
     }
     pub fn telemetry(&self) -> Telemetry {
         self.telemetry
@@ -289,6 +306,11 @@ impl Supervisor {
     pub fn set_target(&mut self, position: Vector3<f64>) {
         let yaw = self.target.map(|t| t.yaw).unwrap_or(0.0);
         self.target = Some(QuadTarget { position, yaw });
+    }
+
+    /// The reference position of the last step (nominal or birotor).
+    pub fn reference(&self) -> Option<Vector3<f64>> {
+        self.reference
     }
 
     /// The position nominal flight is holding or flying to.
@@ -349,13 +371,14 @@ impl Supervisor {
                     law: self.cfg.law,
                 });
                 self.pair = Some(pair);
-                self.law = Some(Law::new(
-                    self.cfg.law,
-                    &self.laws,
-                    &self.vehicle,
-                    pair,
-                    self.period_s,
-                ));
+                self.handover =
+                    self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
+                let first = if self.handover {
+                    LawKind::Backstepping
+                } else {
+                    self.cfg.law
+                };
+                self.law = Some(Law::new(first, &self.laws, &self.vehicle, pair, self.period_s));
                 // The plan is made at the next state, from where the vehicle is then.
                 self.plan = None;
                 self.set_mode(Mode::Emergency, ev);
@@ -476,6 +499,7 @@ impl Supervisor {
             yaw: 0.0,
         });
         let out = self.quad.step(state, &target);
+        self.reference = Some(out.reference.position);
         Command {
             speeds: out.speeds,
             armed: true,
@@ -528,10 +552,23 @@ impl Supervisor {
                 saturated: false,
             };
         }
+        if self.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
+            if let Some(pair) = self.pair {
+                self.handover = false;
+                let mut pid = Law::new(LawKind::Pid, &self.laws, &self.vehicle, pair, self.period_s);
+                // Bumpless: the PID's θd filter starts where the hand-over law's is.
+                if let Some((y, dy)) = self.law.as_mut().and_then(|l| l.attitude_loop().filter().state()) {
+                    pid.attitude_loop().filter_mut().start_at(y, dy);
+                }
+                self.law = Some(pid);
+                ev.push(Event::Engaged(LawKind::Pid));
+            }
+        }
         let Some(law) = self.law.as_mut() else {
             return self.last;
         };
         let out = law.step(state, &r);
+        self.reference = Some(r.position);
         Command {
             speeds: out.speeds,
             armed: true,

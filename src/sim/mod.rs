@@ -5,3 +5,4 @@ pub mod report;
 pub mod run;
 pub mod scenario;
 pub mod stability;
+pub mod vehicle;

@@ -1,0 +1,284 @@
+"""Shared ground-station code for the birotor scripts and the end-to-end tests.
+
+A `Gcs` is the ground station (system 255) that both `birotor sitl` (system 1, component 1) and
+`birotor daemon` (system 1, component 191) send their telemetry to. It keeps what it has heard:
+each component's address and last HEARTBEAT, every STATUSTEXT, the NAMED_VALUE_FLOAT/INT values,
+the COMMAND_ACKs and the vehicle's LOCAL_POSITION_NED track, stamped with vehicle time.
+
+Every wait is "pump messages until a condition on that state holds", with a wall-clock timeout.
+
+pymavlink speaks MAVLink 1 unless MAVLINK20=1 is in the environment before it is imported, so this
+module sets it: import it before anything else imports pymavlink.
+"""
+import errno
+import math
+import os
+import select
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+mavutil.set_dialect("common")
+mavlink = mavutil.mavlink
+
+VEHICLE_SYSTEM = 1
+SITL = 1  # MAV_COMP_ID_AUTOPILOT1
+DAEMON = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+GCS_SYSTEM = 255
+GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
+
+COMPONENT_NAMES = {SITL: "sitl", DAEMON: "daemon"}
+
+# The daemon's HEARTBEAT custom_mode.
+WAITING, NOMINAL, EMERGENCY, LANDED, TERMINATED = range(5)
+MODE_NAMES = {WAITING: "WAITING", NOMINAL: "NOMINAL", EMERGENCY: "EMERGENCY",
+              LANDED: "LANDED", TERMINATED: "TERMINATED"}
+
+# MAV_CMD_INJECT_FAILURE parameters.
+UNIT_MOTOR = mavlink.FAILURE_UNIT_SYSTEM_MOTOR  # 101
+UNIT_SIGNAL = mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL  # 105
+FAILURE_TYPES = {"ok": mavlink.FAILURE_TYPE_OK,  # 0
+                 "off": mavlink.FAILURE_TYPE_OFF,  # 1
+                 "prop": mavlink.FAILURE_TYPE_WRONG}  # 4: this project's "propeller lost"
+
+# SET_POSITION_TARGET_LOCAL_NED: use the position only.
+POSITION_ONLY = 0b110111111000  # 3576
+
+
+class Timeout(TimeoutError):
+    pass
+
+
+def mode_name(mode):
+    return MODE_NAMES.get(mode, f"mode {mode}")
+
+
+def state_name(system_status):
+    entry = mavlink.enums["MAV_STATE"].get(system_status)
+    return entry.name.replace("MAV_STATE_", "") if entry else str(system_status)
+
+
+def result_name(result):
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return entry.name.replace("MAV_RESULT_", "") if entry else str(result)
+
+
+def component_name(comp):
+    return COMPONENT_NAMES.get(comp, f"comp {comp}")
+
+
+class Gcs:
+    """The ground station end of the link: `udpin:HOST:PORT` (listen) or `udpout:HOST:PORT`."""
+
+    def __init__(self, url, source_system=GCS_SYSTEM, source_component=GCS_COMPONENT):
+        self.conn = mavutil.mavlink_connection(url, source_system=source_system,
+                                               source_component=source_component,
+                                               dialect="common")
+        self.mav = self.conn.mav
+        self.sock = self.conn.port
+        # Lockstep runs send fast; don't let a busy test drop telemetry.
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.udpin = getattr(self.conn, "udp_server", False)
+        self.addresses = {}  # (system, component) -> (host, port) it was last heard from
+        self.heartbeats = {}  # component -> last HEARTBEAT
+        self.modes = []  # (vehicle time, component, custom_mode, system_status) on every HEARTBEAT
+        self.texts = []  # (vehicle time, component, severity, text)
+        self.floats = {}  # (component, name) -> (value, time_boot_ms)
+        self.ints = {}  # (component, name) -> value
+        self.acks = []  # (component, COMMAND_ACK)
+        self.track = []  # (t, x, y, z, vx, vy, vz) from the sitl's LOCAL_POSITION_NED
+        self.t = None  # latest vehicle time, s (sitl's LOCAL_POSITION_NED / ATTITUDE)
+        self.received = 0
+        self.listeners = []  # callables(msg, component), called for every message
+
+    def close(self):
+        self.conn.close()
+
+    @property
+    def port(self):
+        return self.sock.getsockname()[1]
+
+    # --- receiving -------------------------------------------------------------------------------
+
+    def pump(self, timeout):
+        """Waits up to `timeout` s for datagrams and handles all that have arrived."""
+        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
+        if not ready:
+            return
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except OSError as e:
+                if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return
+                raise
+            msg = self.mav.parse_char(data)
+            while msg is not None:
+                if msg.get_type() != "BAD_DATA":
+                    self._handle(msg, addr)
+                msg = self.mav.parse_char(b"")
+
+    def _handle(self, msg, addr):
+        self.received += 1
+        system, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        self.addresses[(system, comp)] = addr
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.heartbeats[comp] = msg
+            self.modes.append((self.t, comp, msg.custom_mode, msg.system_status))
+        elif kind == "STATUSTEXT":
+            self.texts.append((self.t, comp, msg.severity, msg.text))
+        elif kind == "NAMED_VALUE_FLOAT":
+            self.floats[(comp, msg.name)] = (msg.value, msg.time_boot_ms)
+        elif kind == "NAMED_VALUE_INT":
+            self.ints[(comp, msg.name)] = msg.value
+        elif kind == "COMMAND_ACK":
+            self.acks.append((comp, msg))
+        elif kind == "LOCAL_POSITION_NED" and comp == SITL:
+            self.t = msg.time_boot_ms / 1000.0
+            self.track.append((self.t, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+        elif kind == "ATTITUDE" and comp == SITL:
+            self.t = msg.time_boot_ms / 1000.0
+        for listener in self.listeners:
+            listener(msg, comp)
+
+    def wait_for(self, condition, timeout, what):
+        """Pumps until `condition()` is truthy and returns its value; raises Timeout after
+        `timeout` s of wall time."""
+        deadline = time.monotonic() + timeout
+        while True:
+            value = condition()
+            if value:
+                return value
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise Timeout(f"timed out after {timeout:g} s waiting for {what}; {self.summary()}")
+            self.pump(min(left, 0.2))
+
+    def run_for(self, seconds):
+        """Keeps handling messages for `seconds` of wall time."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            self.pump(left)
+
+    def summary(self):
+        parts = [f"vehicle t={self.t}"]
+        for comp, hb in sorted(self.heartbeats.items()):
+            parts.append(f"{component_name(comp)} custom_mode={hb.custom_mode} "
+                         f"status={state_name(hb.system_status)}")
+        if self.track:
+            parts.append("position NED=(%.2f, %.2f, %.2f)" % self.track[-1][1:4])
+        parts.append("texts=%r" % [t[3] for t in self.texts[-5:]])
+        return ", ".join(parts)
+
+    # --- waits on what has been heard ---------------------------------------------------------
+
+    def wait_heartbeats(self, components=(SITL, DAEMON), timeout=15.0):
+        names = "+".join(component_name(c) for c in components)
+        self.wait_for(lambda: all(c in self.heartbeats for c in components), timeout,
+                      f"HEARTBEAT from {names}")
+
+    def daemon_mode(self):
+        hb = self.heartbeats.get(DAEMON)
+        return hb.custom_mode if hb else None
+
+    def daemon_status(self):
+        hb = self.heartbeats.get(DAEMON)
+        return hb.system_status if hb else None
+
+    def wait_mode(self, modes, timeout):
+        """Waits for a daemon HEARTBEAT whose custom_mode is in `modes` (one mode or several)."""
+        modes = (modes,) if isinstance(modes, int) else tuple(modes)
+        self.wait_for(lambda: self.daemon_mode() in modes, timeout,
+                      "daemon mode " + "/".join(mode_name(m) for m in modes))
+        return self.daemon_mode()
+
+    def wait_vehicle_time(self, t, timeout):
+        """Waits until the vehicle's clock has reached `t` s."""
+        self.wait_for(lambda: self.t is not None and self.t >= t, timeout, f"vehicle time {t:.2f} s")
+
+    def wait_float(self, comp, name, timeout):
+        """Waits for a NAMED_VALUE_FLOAT and returns its value."""
+        self.wait_for(lambda: (comp, name) in self.floats, timeout,
+                      f"NAMED_VALUE_FLOAT {name} from {component_name(comp)}")
+        return self.floats[(comp, name)][0]
+
+    def wait_text(self, needle, timeout, comp=None, since=0):
+        """Waits for a STATUSTEXT containing `needle` (index `since` onwards); returns its text."""
+        def found():
+            for _, c, _, text in self.texts[since:]:
+                if needle in text and (comp is None or c == comp):
+                    return text
+            return None
+        return self.wait_for(found, timeout, f"STATUSTEXT containing {needle!r}")
+
+    def speed(self):
+        """The vehicle's latest speed, m/s (LOCAL_POSITION_NED)."""
+        if not self.track:
+            return 0.0
+        return math.sqrt(sum(v * v for v in self.track[-1][4:7]))
+
+    def position(self):
+        return self.track[-1][1:4] if self.track else None
+
+    # --- sending -------------------------------------------------------------------------------
+
+    def send(self, comp, msg, system=VEHICLE_SYSTEM):
+        """Sends `msg` to the component that sent us (system, comp) messages (udpin), or to the
+        udpout destination."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        if self.udpin:
+            addr = self.addresses.get((system, comp))
+            if addr is None:
+                raise RuntimeError(f"nothing heard from {system}/{comp} yet: no address to send to")
+            self.sock.sendto(buf, addr)
+        else:
+            self.conn.write(buf)
+
+    def command_long(self, comp, command, params, timeout=2.0, tries=3):
+        """Sends COMMAND_LONG to 1/comp and returns its COMMAND_ACK (resent if unanswered)."""
+        params = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(tries):
+            start = len(self.acks)
+            self.send(comp, self.mav.command_long_encode(VEHICLE_SYSTEM, comp, command, attempt,
+                                                         *params))
+
+            def answered():
+                for c, ack in self.acks[start:]:
+                    if c == comp and ack.command == command:
+                        return ack
+                return None
+            try:
+                return self.wait_for(answered, timeout, f"COMMAND_ACK for command {command}")
+            except Timeout:
+                if attempt == tries - 1:
+                    raise
+
+    def inject(self, unit, failure_type, instance, timeout=2.0):
+        """MAV_CMD_INJECT_FAILURE to the sitl; returns the COMMAND_ACK's result."""
+        ack = self.command_long(SITL, mavlink.MAV_CMD_INJECT_FAILURE,
+                                [unit, failure_type, instance], timeout=timeout)
+        return ack.result
+
+    def inject_motor(self, motor, kind, timeout=2.0):
+        return self.inject(UNIT_MOTOR, FAILURE_TYPES[kind], motor, timeout)
+
+    def inject_signal(self, kind, timeout=2.0):
+        return self.inject(UNIT_SIGNAL, FAILURE_TYPES[kind], 0, timeout)
+
+    def set_position(self, n, e, d):
+        """SET_POSITION_TARGET_LOCAL_NED (position only, NED m) to the daemon."""
+        t_ms = int((self.t or 0.0) * 1000) & 0xFFFFFFFF
+        self.send(DAEMON, self.mav.set_position_target_local_ned_encode(
+            t_ms, VEHICLE_SYSTEM, DAEMON, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY,
+            n, e, d, 0, 0, 0, 0, 0, 0, 0, 0))
+
+
+def add_gcs_argument(parser):
+    parser.add_argument("--gcs", default="udpin:127.0.0.1:14550",
+                        help="where the sitl and the daemon send telemetry: udpin:HOST:PORT to "
+                             "listen there (default %(default)s)")

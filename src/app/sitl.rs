@@ -1,0 +1,505 @@
+//! `birotor sitl`: the simulated vehicle (system 1, component 1) on MAVLink over UDP. The
+//! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
+use super::wire::{shutdown_signal, Wire};
+use crate::link::convert::{
+    actuators_from_speeds, attitude_from_state, esc_info_message, esc_status_message,
+    local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
+};
+use crate::link::dialect::{
+    MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
+    COMMAND_LONG_DATA, HEARTBEAT_DATA,
+};
+use crate::link::{DecodeCounters, Endpoint, MavHeader, MavMessage, UdpLink, RECV_BUFFER_LEN};
+use crate::sim::vehicle::{SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
+use anyhow::Context;
+use clap::Args;
+use std::collections::VecDeque;
+use std::future::Future;
+use std::path::PathBuf;
+use std::time::Duration;
+use tokio::time::{interval, Instant, MissedTickBehavior};
+
+#[derive(Debug, Args)]
+pub struct SitlArgs {
+    /// Scenario: initial state, vehicle file, scheduled failures, links.
+    #[arg(long, default_value = "config/sitl-hover.toml")]
+    pub scenario: PathBuf,
+    /// Link to the controller (overrides the scenario's `links.link`).
+    #[arg(long)]
+    pub link: Option<Endpoint>,
+    /// Telemetry to a ground station or test script (overrides `links.gcs`).
+    #[arg(long)]
+    pub gcs: Option<Endpoint>,
+    /// Lockstep: wait for the controller's answer to each state (SPEC §8), as fast as it goes.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Real-time speed factor (ignored in lockstep).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Transport delay each way (ms): actuators in and state out.
+    #[arg(long, default_value_t = 0.0)]
+    pub delay_ms: f64,
+    /// Write every frame sent and received to this tlog.
+    #[arg(long)]
+    pub tlog: Option<PathBuf>,
+    /// Stop after this much vehicle time (s).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+#[derive(Debug, Clone)]
+pub struct SitlOptions {
+    pub lockstep: bool,
+    pub speed: f64,
+    pub delay: Duration,
+    pub duration_s: Option<f64>,
+    pub tlog: Option<PathBuf>,
+    /// Keep the trajectory in the report (the demo draws it).
+    pub record: bool,
+}
+
+/// One control period of the vehicle, for the demo's report.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample {
+    pub t_us: u64,
+    pub position: [f64; 3],
+    pub speeds: [f64; 4],
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct SitlReport {
+    pub failures: Vec<VehicleEvent>,
+    pub touchdown: Option<VehicleEvent>,
+    pub samples: Vec<Sample>,
+    pub end_us: u64,
+    pub decode_errors: u64,
+    /// Largest tilt from the first failure on.
+    pub max_tilt_after_failure_deg: f64,
+}
+
+pub fn main(a: SitlArgs) -> anyhow::Result<()> {
+    let scn = SitlScenario::load(&a.scenario, &a.sets)?;
+    let link: Endpoint = match a.link {
+        Some(e) => e,
+        None => scn.links.link.parse().context("links.link")?,
+    };
+    let gcs: Endpoint = match a.gcs {
+        Some(e) => e,
+        None => scn.links.gcs.parse().context("links.gcs")?,
+    };
+    if !(a.speed.is_finite() && a.speed > 0.0) || !(a.delay_ms.is_finite() && a.delay_ms >= 0.0) {
+        anyhow::bail!("--speed must be > 0 and --delay-ms >= 0");
+    }
+    let opts = SitlOptions {
+        lockstep: a.lockstep,
+        speed: a.speed,
+        delay: Duration::from_secs_f64(a.delay_ms / 1000.0),
+        duration_s: a.duration_s,
+        tlog: a.tlog,
+        record: false,
+    };
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async move {
+        let link = UdpLink::open(&link).await.with_context(|| format!("opening {link}"))?;
+        let gcs = UdpLink::open(&gcs).await.with_context(|| format!("opening {gcs}"))?;
+        let r = run(scn, link, Some(gcs), opts, shutdown_signal()).await?;
+        tracing::info!("sitl stopped at t = {:.2} s", r.end_us as f64 * 1e-6);
+        Ok(())
+    })
+}
+
+struct Sitl {
+    wire: Wire,
+    link: UdpLink,
+    gcs: Option<UdpLink>,
+    veh: SimVehicle,
+    scn: SitlScenario,
+    opts: SitlOptions,
+    decode: DecodeCounters,
+    /// Messages held back by the transport delay: (release, to the gcs?, message).
+    outbox: VecDeque<(Instant, bool, MavMessage)>,
+    /// Commands held back by the delay, real time: (release, speeds).
+    inbox: VecDeque<(Instant, [f64; 4])>,
+    /// Commands by the vehicle time of the state they answer, lockstep.
+    answers: VecDeque<(u64, [f64; 4])>,
+    held: [f64; 4],
+    awaiting: Option<u64>,
+    last_state_sent: Instant,
+    next_gcs_state_us: u64,
+    next_gcs_esc_us: u64,
+    next_esc_info_us: u64,
+    bad_actuators: u64,
+    report: SitlReport,
+}
+
+pub async fn run(
+    scn: SitlScenario,
+    link: UdpLink,
+    gcs: Option<UdpLink>,
+    opts: SitlOptions,
+    stop: impl Future<Output = ()>,
+) -> anyhow::Result<SitlReport> {
+    let wire = Wire::new(1, 1, opts.tlog.as_deref()).context("creating the tlog")?;
+    let veh = SimVehicle::new(&scn);
+    let period = Duration::from_micros(veh.period_us());
+    let mut s = Sitl {
+        wire,
+        link,
+        gcs,
+        veh,
+        opts,
+        scn,
+        decode: DecodeCounters::default(),
+        outbox: VecDeque::with_capacity(256),
+        inbox: VecDeque::with_capacity(64),
+        answers: VecDeque::with_capacity(64),
+        held: [0.0; 4],
+        awaiting: None,
+        last_state_sent: Instant::now(),
+        next_gcs_state_us: 0,
+        next_gcs_esc_us: 0,
+        next_esc_info_us: 0,
+        bad_actuators: 0,
+        report: SitlReport::default(),
+    };
+    let mut tick = interval(period.div_f64(s.opts.speed));
+    tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    let mut heartbeat = interval(Duration::from_secs(1));
+    let mut resend = interval(Duration::from_millis(50));
+    resend.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    let mut buf = vec![0u8; RECV_BUFFER_LEN];
+    let mut gbuf = vec![0u8; RECV_BUFFER_LEN];
+    let mut msgs = Vec::with_capacity(16);
+    tokio::pin!(stop);
+    if s.opts.lockstep {
+        s.send_state().await;
+    }
+    loop {
+        if s.done() {
+            break;
+        }
+        let release = s.outbox.front().map(|m| m.0).or(s.inbox.front().map(|m| m.0));
+        tokio::select! {
+            _ = &mut stop => break,
+            r = s.link.recv(&mut buf) => match r {
+                Ok((n, _)) => {
+                    s.wire.receive(&buf[..n], &mut s.decode, &mut msgs);
+                    for (h, m) in msgs.drain(..) {
+                        s.on_message(&h, &m, false).await;
+                    }
+                }
+                Err(e) => tracing::debug!("link recv: {e}"),
+            },
+            r = recv_opt(s.gcs.as_ref(), &mut gbuf) => match r {
+                Ok((n, _)) => {
+                    s.wire.receive(&gbuf[..n], &mut s.decode, &mut msgs);
+                    for (h, m) in msgs.drain(..) {
+                        s.on_message(&h, &m, true).await;
+                    }
+                }
+                Err(e) => tracing::debug!("gcs recv: {e}"),
+            },
+            _ = tick.tick() => {
+                if !s.opts.lockstep || s.veh.signal_cut {
+                    s.release_commands();
+                    let cmd = s.held;
+                    s.advance(&cmd).await;
+                    if !s.opts.lockstep {
+                        s.send_state().await;
+                    }
+                }
+            }
+            _ = resend.tick() => {
+                if s.opts.lockstep && s.awaiting.is_some() && s.last_state_sent.elapsed() >= Duration::from_millis(50) {
+                    s.send_state().await;
+                }
+            }
+            _ = heartbeat.tick() => s.heartbeat().await,
+            _ = sleep_until_opt(release) => s.flush_outbox().await,
+        }
+        s.wire.maybe_flush();
+    }
+    s.wire.flush();
+    s.report.end_us = s.veh.time_us();
+    s.report.decode_errors = s.decode.errors();
+    Ok(s.report)
+}
+
+async fn recv_opt(link: Option<&UdpLink>, buf: &mut [u8]) -> std::io::Result<(usize, std::net::SocketAddr)> {
+    match link {
+        Some(l) => l.recv(buf).await,
+        None => std::future::pending().await,
+    }
+}
+
+async fn sleep_until_opt(t: Option<Instant>) {
+    match t {
+        Some(t) => tokio::time::sleep_until(t).await,
+        None => std::future::pending().await,
+    }
+}
+
+impl Sitl {
+    fn done(&self) -> bool {
+        self.opts
+            .duration_s
+            .is_some_and(|d| self.veh.time_us() as f64 >= d * 1e6)
+    }
+
+    async fn on_message(&mut self, _h: &MavHeader, m: &MavMessage, from_gcs: bool) {
+        match m {
+            MavMessage::HIL_ACTUATOR_CONTROLS(a) if !from_gcs => {
+                let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
+                let cmd = speeds_from_actuators(a, omega_max);
+                if cmd.clamped + cmd.nan > 0 {
+                    self.bad_actuators += u64::from(cmd.clamped + cmd.nan);
+                    tracing::warn!("actuators: {} clamped, {} NaN", cmd.clamped, cmd.nan);
+                }
+                if self.opts.lockstep {
+                    if self.awaiting == Some(cmd.time_usec) {
+                        self.awaiting = None;
+                        self.answers.push_back((cmd.time_usec, cmd.speeds));
+                        let applied = self.lockstep_command();
+                        self.advance(&applied).await;
+                        self.send_state().await;
+                    }
+                } else if self.opts.delay.is_zero() {
+                    self.held = cmd.speeds;
+                } else {
+                    self.inbox.push_back((Instant::now() + self.opts.delay, cmd.speeds));
+                }
+            }
+            MavMessage::COMMAND_LONG(c) if addressed(c) => self.command(c, from_gcs).await,
+            _ => {}
+        }
+    }
+
+    /// The command to apply now in lockstep: the newest answer at least the round-trip delay old.
+    fn lockstep_command(&mut self) -> [f64; 4] {
+        let lag_us = 2 * self.opts.delay.as_micros() as u64;
+        let now = self.veh.time_us();
+        while let Some(&(t, speeds)) = self.answers.front() {
+            if t + lag_us <= now || self.answers.len() == 1 && self.held == [0.0; 4] {
+                self.held = speeds;
+                self.answers.pop_front();
+            } else {
+                break;
+            }
+        }
+        self.held
+    }
+
+    fn release_commands(&mut self) {
+        let now = Instant::now();
+        while let Some(&(t, speeds)) = self.inbox.front() {
+            if t > now {
+                break;
+            }
+            self.held = speeds;
+            self.inbox.pop_front();
+        }
+    }
+
+    async fn advance(&mut self, cmd: &[f64; 4]) {
+        let ev = self.veh.advance(cmd);
+        if !self.report.failures.is_empty() {
+            let tilt = self.veh.state().tilt().to_degrees();
+            self.report.max_tilt_after_failure_deg = self.report.max_tilt_after_failure_deg.max(tilt);
+        }
+        if self.opts.record {
+            let p = self.veh.state().position;
+            self.report.samples.push(Sample {
+                t_us: self.veh.time_us(),
+                position: [p.x, p.y, p.z],
+                speeds: *self.veh.plant().rotor_speeds(),
+            });
+        }
+        self.report_events(&ev).await;
+    }
+
+    async fn report_events(&mut self, ev: &VehicleEvents) {
+        for e in ev.iter().copied() {
+            match e {
+                VehicleEvent::Failure { motor, kind, t_us } => {
+                    self.report.failures.push(e);
+                    self.to_gcs_status(MavSeverity::MAV_SEVERITY_WARNING, &format!("motor {motor} {}", kind.name()))
+                        .await;
+                    if let Some(g) = self.gcs.as_ref() {
+                        self.wire.named_float(g, t_us, "fail_s", t_us as f64 * 1e-6).await;
+                    }
+                }
+                VehicleEvent::Touchdown {
+                    t_us,
+                    vertical_speed,
+                    north,
+                    east,
+                } => {
+                    self.report.touchdown = Some(e);
+                    self.to_gcs_status(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        &format!("touchdown {vertical_speed:.2} m/s"),
+                    )
+                    .await;
+                    if let Some(g) = self.gcs.as_ref() {
+                        self.wire.named_float(g, t_us, "td_vz", vertical_speed).await;
+                        self.wire.named_float(g, t_us, "td_n", north).await;
+                        self.wire.named_float(g, t_us, "td_e", east).await;
+                    }
+                }
+            }
+        }
+    }
+
+    async fn to_gcs_status(&mut self, sev: MavSeverity, text: &str) {
+        if let Some(g) = self.gcs.as_ref() {
+            self.wire.status(g, sev, text).await;
+        } else {
+            tracing::info!("{text}");
+        }
+    }
+
+    async fn command(&mut self, c: &COMMAND_LONG_DATA, from_gcs: bool) {
+        let result = if c.command == MavCmd::MAV_CMD_INJECT_FAILURE {
+            match self.veh.inject(c.param1, c.param2, c.param3, c.param4) {
+                Ok(ev) => {
+                    self.report_events(&ev).await;
+                    if c.param1 == crate::sim::vehicle::FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
+                        let t = if self.veh.signal_cut { "state stream cut" } else { "state stream back" };
+                        self.to_gcs_status(MavSeverity::MAV_SEVERITY_WARNING, t).await;
+                        if !self.veh.signal_cut && self.opts.lockstep {
+                            self.send_state().await;
+                        }
+                    }
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+                Err(d) => {
+                    tracing::warn!("injection denied ({d:?}): {:?}", (c.param1, c.param2, c.param3));
+                    MavResult::MAV_RESULT_DENIED
+                }
+            }
+        } else {
+            MavResult::MAV_RESULT_UNSUPPORTED
+        };
+        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: c.command,
+            result,
+            progress: 0,
+            result_param2: 0,
+            target_system: 0,
+            target_component: 0,
+        });
+        if from_gcs {
+            if let Some(g) = self.gcs.as_ref() {
+                self.wire.send(g, &ack).await;
+            }
+        } else {
+            self.wire.send(&self.link, &ack).await;
+        }
+    }
+
+    async fn heartbeat(&mut self) {
+        let armed = self.veh.plant().rotor_speeds().iter().any(|w| *w > 0.0);
+        let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, armed);
+        mode.set(MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED, true);
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            base_mode: mode,
+            system_status: if armed {
+                MavState::MAV_STATE_ACTIVE
+            } else {
+                MavState::MAV_STATE_STANDBY
+            },
+            mavlink_version: 3,
+        });
+        self.wire.send(&self.link, &hb).await;
+        if let Some(g) = self.gcs.as_ref() {
+            self.wire.send(g, &hb).await;
+            if self.bad_actuators > 0 {
+                let t = self.veh.time_us();
+                self.wire.named_int(g, t, "act_bad", self.bad_actuators).await;
+            }
+        }
+    }
+
+    /// The state of this period to the controller (and, when due, telemetry to the gcs).
+    async fn send_state(&mut self) {
+        let t = self.veh.time_us();
+        self.last_state_sent = Instant::now();
+        if self.opts.lockstep {
+            self.awaiting = Some(t);
+        }
+        if self.veh.signal_cut {
+            return;
+        }
+        let s = *self.veh.state();
+        let (rpm, volt, amp, flags, online) = self.veh.esc();
+        self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s))).await;
+        self.emit(false, MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)))
+            .await;
+        let tel = self.scn.telemetry;
+        if self.veh.flags_changed || t >= self.next_esc_info_us {
+            self.veh.flags_changed = false;
+            self.next_esc_info_us = t + (1e6 / tel.esc_info_hz) as u64;
+            let info = MavMessage::ESC_INFO(esc_info_message(t, &flags, &online));
+            self.emit(false, info.clone()).await;
+            self.emit(true, info).await;
+        }
+        if t >= self.next_gcs_state_us {
+            self.next_gcs_state_us = t + (1e6 / tel.gcs_state_hz) as u64;
+            self.emit(true, MavMessage::ATTITUDE(attitude_from_state(t, &s))).await;
+            self.emit(true, MavMessage::LOCAL_POSITION_NED(local_position_ned_from_state(t, &s)))
+                .await;
+        }
+        if t >= self.next_gcs_esc_us {
+            self.next_gcs_esc_us = t + (1e6 / tel.gcs_esc_hz) as u64;
+            self.emit(true, MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)))
+                .await;
+        }
+    }
+
+    async fn emit(&mut self, to_gcs: bool, msg: MavMessage) {
+        if !self.opts.lockstep && !self.opts.delay.is_zero() {
+            self.outbox.push_back((Instant::now() + self.opts.delay, to_gcs, msg));
+            return;
+        }
+        self.send_now(to_gcs, &msg).await;
+    }
+
+    async fn send_now(&mut self, to_gcs: bool, msg: &MavMessage) {
+        if to_gcs {
+            if let Some(g) = self.gcs.as_ref() {
+                self.wire.send(g, msg).await;
+            }
+        } else {
+            self.wire.send(&self.link, msg).await;
+        }
+    }
+
+    async fn flush_outbox(&mut self) {
+        let now = Instant::now();
+        while let Some((t, _, _)) = self.outbox.front() {
+            if *t > now {
+                break;
+            }
+            if let Some((_, to_gcs, msg)) = self.outbox.pop_front() {
+                self.send_now(to_gcs, &msg).await;
+            }
+        }
+        self.release_commands();
+    }
+}
+
+/// A command for system 1 component 1 (0 = broadcast).
+fn addressed(c: &COMMAND_LONG_DATA) -> bool {
+    matches!(c.target_system, 0 | 1) && matches!(c.target_component, 0 | 1)
+}
+
+/// Build HIL_ACTUATOR_CONTROLS the way a controller would (tests and benches).
+pub fn actuator_message(t_us: u64, speeds: &[f64; 4], omega_max: f64, lockstep: bool) -> MavMessage {
+    MavMessage::HIL_ACTUATOR_CONTROLS(actuators_from_speeds(t_us, speeds, omega_max, true, lockstep))
+}

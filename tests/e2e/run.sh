@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# End-to-end suite: the real `birotor sitl` and `birotor daemon` over MAVLink on loopback UDP,
+# driven by the pymavlink scripts in sitl/. Needs python3 (3.11) and target/release/birotor
+# (`cargo build --release`, or `cargo test --release`, builds it). Extra arguments go to pytest,
+# e.g. `tests/e2e/run.sh -k hover -x`.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+
+bin="${BIROTOR_BIN:-target/release/birotor}"
+if [[ ! -x "$bin" ]]; then
+    echo "error: $bin is missing: build it first with 'cargo build --release'" >&2
+    exit 2
+fi
+
+if [[ ! -x .venv/bin/python ]]; then
+    python3 -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r sitl/requirements.txt
+
+export MAVLINK20=1
+rc=0
+.venv/bin/python -m pytest tests/e2e -q -p no:cacheprovider "$@" || rc=$?
+if [[ $rc -eq 5 ]]; then
+    echo "error: pytest collected no tests" >&2
+    exit 1
+fi
+exit "$rc"

@@ -1,0 +1,232 @@
+"""End to end: the real `birotor sitl` and `birotor daemon` over MAVLink 2 on loopback UDP, driven
+by the scripts in sitl/. Timing claims are in vehicle time, in lockstep wherever real time is not
+the point."""
+import csv
+import math
+import random
+import socket
+import subprocess
+
+import pytest
+
+import birotor_mav as bm
+import fly_scenario
+from conftest import BIROTOR, HOVER, ROOT
+
+ACCEPTED = bm.mavlink.MAV_RESULT_ACCEPTED
+DENIED = bm.mavlink.MAV_RESULT_DENIED
+LOCKSTEP = ["--lockstep"]
+
+
+def daemon_texts(gcs, since=0, max_severity=bm.mavlink.MAV_SEVERITY_DEBUG):
+    return [text for _, comp, severity, text in gcs.texts[since:]
+            if comp == bm.DAEMON and severity <= max_severity]
+
+
+def daemon_modes(gcs, since=0):
+    return [(mode, status) for _, comp, mode, status in gcs.modes[since:] if comp == bm.DAEMON]
+
+
+def next_daemon_heartbeat(gcs, timeout=5.0):
+    """Waits for a fresh daemon HEARTBEAT (they come at 1 Hz of wall time, and a lockstep
+    manoeuvre can be over sooner) and returns its (custom_mode, system_status)."""
+    n = len(gcs.modes)
+    gcs.wait_for(lambda: daemon_modes(gcs, n), timeout, "a daemon HEARTBEAT")
+    return daemon_modes(gcs, n)[0]
+
+
+def assert_stayed_nominal(gcs, texts0, modes0):
+    """No mode change since (texts0, modes0): no "mode ..." STATUSTEXT (the daemon sends one on
+    each change), every HEARTBEAT since NOMINAL, including a fresh one."""
+    changes = [t for t in daemon_texts(gcs, texts0) if t.startswith("mode ")]
+    assert not changes, changes
+    next_daemon_heartbeat(gcs)
+    modes = daemon_modes(gcs, modes0)
+    assert all(mode == bm.NOMINAL for mode, _ in modes), modes
+
+
+def start_hovering(gcs, settle_s=1.0, timeout=30.0):
+    """Waits for both programs, the daemon's NOMINAL mode and `settle_s` of vehicle time."""
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, timeout)
+    gcs.wait_for(lambda: gcs.t is not None, timeout, "the vehicle's LOCAL_POSITION_NED")
+    gcs.wait_vehicle_time(gcs.t + settle_s, timeout)
+
+
+def assert_landed(r, max_error_m=0.2, max_vz=0.5):
+    assert r["landed"], f"final mode {r['final_mode']}: {r}"
+    assert r["landing_error_m"] < max_error_m, r
+    assert abs(r["touchdown_vz_m_s"]) < max_vz, r
+
+
+def detection_text(r):
+    texts = [s["text"] for s in r["status_texts"]
+             if s["component"] == "daemon" and s["severity"] <= bm.mavlink.MAV_SEVERITY_CRITICAL
+             and "failed" in s["text"]]
+    assert texts, f"no CRITICAL STATUSTEXT about the failure from the daemon: {r['status_texts']}"
+    return texts[0]
+
+
+def test_hover_motor2_off_pid(rig):
+    rig.start(sitl=["--scenario", HOVER, "--delay-ms", "10", *LOCKSTEP],
+              daemon=["--law", "pid", *LOCKSTEP])
+    r = fly_scenario.run(rig.gcs, motor=2, kind="off", after=1.0, timeout=90)
+    assert_landed(r)
+    assert 0.0 <= r["detection_latency_s"] <= 0.050, r
+    text = detection_text(r)
+    assert "motor 2" in text and "1+3" in text and "pid" in text, text
+
+
+def test_flying_2m_s_motor3_prop_backstepping(rig):
+    rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=["--law", "backstepping", *LOCKSTEP])
+    # Far enough that the vehicle is still cruising (<= 3 m/s) when it reaches 2 m/s.
+    r = fly_scenario.run(rig.gcs, move=(100.0, 0.0, -4.0), motor=3, kind="prop", after=0.0,
+                         at_speed=2.0, timeout=90)
+    assert r["speed_at_failure_m_s"] >= 2.0, r
+    assert_landed(r)
+    assert 0.0 <= r["detection_latency_s"] <= 0.150, r
+    text = detection_text(r)
+    assert "motor 3" in text and "2+4" in text and "backstepping" in text, text
+
+
+def read_tlog_odometry(path):
+    """{round(t / 10 ms): (x, y, z)} from the sitl's own ODOMETRY messages in a tlog."""
+    log = bm.mavutil.mavlink_connection(str(path), dialect="common")
+    states = {}
+    try:
+        while (m := log.recv_match(type="ODOMETRY")) is not None:
+            if (m.get_srcSystem(), m.get_srcComponent()) != (bm.VEHICLE_SYSTEM, bm.SITL):
+                continue
+            k = round(m.time_usec / 10_000)
+            assert abs(m.time_usec - k * 10_000) <= 100, f"ODOMETRY off the 10 ms grid: {m}"
+            states[k] = (m.x, m.y, m.z)
+    finally:
+        log.close()
+    return states
+
+
+def read_sim_timeseries(path):
+    """{round(t / 10 ms): (x, y, z)} from `birotor sim`'s timeseries.csv."""
+    with open(path, newline="") as f:
+        return {round(float(row["t"]) * 100): (float(row["x"]), float(row["y"]), float(row["z"]))
+                for row in csv.DictReader(f)}
+
+
+@pytest.mark.parametrize("law", ["pid", "backstepping"])
+def test_case_study_over_the_wire_matches_offline_sim(rig, tmp_path, law):
+    tlog = tmp_path / "sitl.tlog"
+    rig.start(sitl=["--scenario", "config/sitl-case-study.toml", "--tlog", tlog,
+                    "--duration-s", "30", *LOCKSTEP],
+              daemon=["--config", "config/daemon-case-study.toml", "--law", law, *LOCKSTEP])
+    sitl = rig.programs["sitl"]
+    # Keep draining the ground-station socket while the sitl runs its 30 s of vehicle time.
+    rig.gcs.wait_for(lambda: sitl.proc.poll() is not None, 120, "the sitl to finish 30 s")
+    assert sitl.proc.returncode == 0, f"sitl exit code {sitl.proc.returncode}"
+    out = tmp_path / "sim"
+    subprocess.run([str(BIROTOR), "sim", "--scenario", "config/case-study.toml", "--controller", law,
+                    "--out", str(out)], cwd=ROOT, check=True, capture_output=True, timeout=120)
+
+    reference = read_sim_timeseries(out / law / "timeseries.csv")
+    wire = read_tlog_odometry(tlog)
+    common = sorted(set(reference) & set(wire))
+    # The whole 30 s run (3001 rows) is compared, not a few samples.
+    assert len(common) >= 0.95 * len(reference), (len(common), len(reference), len(wire))
+    worst_k = max(common, key=lambda k: math.dist(reference[k], wire[k]))
+    worst = math.dist(reference[worst_k], wire[worst_k])
+    assert worst < 0.005, (f"max position difference {worst * 1000:.2f} mm at t = {worst_k / 100} s: "
+                           f"wire {wire[worst_k]}, offline {reference[worst_k]}")
+
+
+def random_garbage(rng, n):
+    """`n` datagrams of random bytes; every other one without MAVLink start bytes (0xFD, 0xFE), so
+    that some bytes are surely undecodable rather than bad frames."""
+    out = []
+    for i in range(n):
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(8, 280)))
+        if i % 2:
+            data = data.replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00")
+        out.append(data)
+    return out
+
+
+def nan_odometry(time_usec):
+    """An ODOMETRY from system 1 component 1 (the vehicle's identity) with a NaN position."""
+    encoder = bm.mavlink.MAVLink(None, srcSystem=bm.VEHICLE_SYSTEM, srcComponent=bm.SITL)
+    nan = float("nan")
+    frame = bm.mavlink.MAV_FRAME_LOCAL_NED
+    msg = encoder.odometry_encode(time_usec, frame, frame, nan, nan, nan, [1.0, 0.0, 0.0, 0.0],
+                                  0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [nan] + [0.0] * 20,
+                                  [nan] + [0.0] * 20, 0, 0, 0)
+    return msg.pack(encoder)
+
+
+def test_bad_input_is_counted_and_the_vehicle_keeps_flying(rig):
+    rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=LOCKSTEP)
+    gcs = rig.gcs
+    start_hovering(gcs)
+    z_ref = gcs.position()[2]
+    track0, texts0, modes0 = len(gcs.track), len(gcs.texts), len(gcs.modes)
+
+    vehicle_port = ("127.0.0.1", rig.vehicle_port)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for datagram in random_garbage(random.Random(20261213), 20):
+            sock.sendto(datagram, vehicle_port)
+        sock.sendto(nan_odometry(int(gcs.t * 1e6)), vehicle_port)
+        assert gcs.inject_motor(7, "off") == DENIED
+
+        def counted():
+            ints = gcs.ints
+            return (ints.get((bm.DAEMON, "rx_garbage"), 0) > 0
+                    and ints.get((bm.DAEMON, "st_nonfin"), 0) >= 1)
+        gcs.wait_for(counted, 20, "rx_garbage > 0 and st_nonfin >= 1 from the daemon")
+        gcs.wait_vehicle_time(gcs.t + 1.0, 20)
+
+    assert_stayed_nominal(gcs, texts0, modes0)
+    assert (bm.DAEMON, "detect_s") not in gcs.floats
+    heights = [row[3] for row in gcs.track[track0:]]
+    assert max(abs(z - z_ref) for z in heights) < 0.2, (z_ref, min(heights), max(heights))
+
+
+def test_state_cut_is_reported_and_recovered_real_time(rig):
+    rig.start(sitl=["--scenario", HOVER], daemon=[])
+    gcs = rig.gcs
+    start_hovering(gcs)
+    z_ref = gcs.position()[2]
+    track0, texts0, modes0 = len(gcs.track), len(gcs.texts), len(gcs.modes)
+
+    assert gcs.inject_signal("off") == ACCEPTED
+    gcs.run_for(0.5)  # the cut itself: 0.5 s of wall time
+    assert gcs.inject_signal("ok") == ACCEPTED
+
+    back = gcs.wait_text("back", 10, comp=bm.DAEMON, since=texts0)
+    modes_at_back = len(gcs.modes)
+    gcs.wait_for(lambda: any(status == bm.mavlink.MAV_STATE_ACTIVE
+                             for _, status in daemon_modes(gcs, modes_at_back)),
+                 5, "a daemon HEARTBEAT with system_status ACTIVE after the recovery")
+    gcs.wait_for(lambda: gcs.ints.get((bm.DAEMON, "st_stale"), 0) >= 1, 5, "st_stale >= 1")
+
+    texts = daemon_texts(gcs, texts0)
+    critical = [s for m, s in daemon_modes(gcs, modes0) if s == bm.mavlink.MAV_STATE_CRITICAL]
+    assert any("stale" in t for t in texts) or critical, (texts, daemon_modes(gcs, modes0))
+    assert "back" in back
+    assert_stayed_nominal(gcs, texts0, modes0)
+    heights = [row[3] for row in gcs.track[track0:]]
+    assert max(abs(z - z_ref) for z in heights) < 0.5, (z_ref, min(heights), max(heights))
+
+
+def test_no_false_alarm_in_aggressive_manoeuvres(rig):
+    rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=LOCKSTEP)
+    gcs = rig.gcs
+    start_hovering(gcs, settle_s=0.5)
+    texts0, modes0 = len(gcs.texts), len(gcs.modes)
+
+    # 10 m steps, with climbs and descents of up to 6 m.
+    for target in [(10, 0, -4), (10, 10, -10), (0, 10, -4), (0, 0, -9), (-10, 0, -3), (0, 0, -4)]:
+        gcs.set_position(*target)
+        gcs.wait_for(lambda: math.dist(gcs.position(), target) < 0.3, 60,
+                     f"the vehicle to reach {target}")
+
+    texts = daemon_texts(gcs, texts0)
+    assert not [t for t in texts if "fail" in t or "motor" in t or "EMERGENCY" in t], texts
+    assert_stayed_nominal(gcs, texts0, modes0)
+    assert (bm.DAEMON, "detect_s") not in gcs.floats
