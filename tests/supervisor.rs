@@ -18,6 +18,10 @@ struct Flight {
     landing: Option<Vector3<f64>>,
     max_tilt_after_failure: f64,
     min_z_after_failure: f64,
+    /// Round-trip transport delay in control periods: the command answering state k acts from
+    /// period k + delay.
+    delay: usize,
+    in_flight: std::collections::VecDeque<[f64; 4]>,
 }
 
 fn config(sets: &[&str]) -> DaemonConfig {
@@ -37,6 +41,8 @@ impl Flight {
             landing: None,
             max_tilt_after_failure: 0.0,
             min_z_after_failure: f64::INFINITY,
+            delay: 0,
+            in_flight: std::collections::VecDeque::new(),
         }
     }
 
@@ -76,8 +82,14 @@ impl Flight {
             self.max_tilt_after_failure = self.max_tilt_after_failure.max(state.tilt());
             self.min_z_after_failure = self.min_z_after_failure.min(-state.position.z);
         }
+        self.in_flight.push_back(cmd.speeds);
+        let applied = if self.in_flight.len() > self.delay {
+            self.in_flight.pop_front().unwrap_or(cmd.speeds)
+        } else {
+            self.in_flight[0]
+        };
         for _ in 0..10 {
-            self.plant.step(&cmd.speeds, 1e-3);
+            self.plant.step(&applied, 1e-3);
         }
         self.t_us += 10_000;
     }
@@ -202,4 +214,50 @@ fn an_explicit_start_flies_the_case_study() {
     assert_eq!(f.sup.mode(), Mode::Emergency);
     let p = f.plant.state().position;
     assert!((p - Vector3::new(0.0, 0.0, -0.5)).norm() < 0.01, "{p:?}");
+}
+
+fn delayed_landing(law: &str, delay_periods: usize, compensate: bool) -> Flight {
+    let comp = if compensate {
+        delay_periods as f64 * 10.0
+    } else {
+        0.0
+    };
+    let cfg = config(&[
+        &format!("supervisor.law=\"{law}\""),
+        &format!("supervisor.delay_compensation_ms={comp}"),
+    ]);
+    let mut f = Flight::new(&cfg, hover_start(4.0, Vector3::zeros()));
+    f.delay = delay_periods;
+    f.run_until(5.0);
+    f.fail(2, MotorHealth::Off);
+    f.run_until(60.0);
+    f
+}
+
+#[test]
+fn backstepping_flies_a_60_ms_round_trip_with_compensation() {
+    // 6 control periods of round trip: lost without the predictor, landed with it.
+    let f = delayed_landing("backstepping", 6, false);
+    assert_ne!(f.sup.mode(), Mode::Landed);
+    let f = delayed_landing("backstepping", 6, true);
+    assert_landed(&f, 100.0);
+}
+
+#[test]
+#[ignore = "exploration: prints the delay envelope"]
+fn delay_envelope() {
+    for law in ["pid", "backstepping"] {
+        for d in 0..=8 {
+            for comp in [false, true] {
+                let f = delayed_landing(law, d, comp);
+                let p = f.plant.state().position;
+                let miss = f.landing.map(|l| (p - l).xy().norm());
+                println!(
+                    "{law} delay {d} comp {comp}: {:?} miss {miss:?} tilt {:.1}",
+                    f.sup.mode(),
+                    f.max_tilt_after_failure.to_degrees()
+                );
+            }
+        }
+    }
 }

@@ -112,11 +112,20 @@ pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
         tlog: a.tlog,
         ..Default::default()
     };
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     rt.block_on(async move {
-        let v = UdpLink::open(&vehicle).await.with_context(|| format!("opening {vehicle}"))?;
-        let g = UdpLink::open(&gcs).await.with_context(|| format!("opening {gcs}"))?;
-        tracing::info!("daemon: vehicle {vehicle}, gcs {gcs}, law {}", cfg.supervisor.law.name());
+        let v = UdpLink::open(&vehicle)
+            .await
+            .with_context(|| format!("opening {vehicle}"))?;
+        let g = UdpLink::open(&gcs)
+            .await
+            .with_context(|| format!("opening {gcs}"))?;
+        tracing::info!(
+            "daemon: vehicle {vehicle}, gcs {gcs}, law {}",
+            cfg.supervisor.law.name()
+        );
         let r = run(cfg, v, g, opts, None, shutdown_signal()).await?;
         tracing::info!("daemon stopped in {}", r.mode.name());
         Ok(())
@@ -152,7 +161,8 @@ pub async fn run(
     stop: impl Future<Output = ()>,
 ) -> anyhow::Result<DaemonReport> {
     let id = cfg.identity;
-    let wire = Wire::new(id.system_id, id.component_id, opts.tlog.as_deref()).context("creating the tlog")?;
+    let wire = Wire::new(id.system_id, id.component_id, opts.tlog.as_deref())
+        .context("creating the tlog")?;
     let mut d = Daemon {
         sup: cfg.supervisor(),
         wire,
@@ -225,7 +235,7 @@ pub async fn run(
 }
 
 impl Daemon {
-    fn from_vehicle(&self, h: &MavHeader) -> bool {
+    fn is_vehicle(&self, h: &MavHeader) -> bool {
         h.system_id == u32::from(self.cfg.identity.vehicle_system_id)
             && h.component_id == self.cfg.identity.vehicle_component_id
     }
@@ -246,9 +256,13 @@ impl Daemon {
                 | MavMessage::ESC_INFO(_)
                 | MavMessage::ESC_TELEMETRY_1_TO_4(_)
         );
-        if is_state && !self.from_vehicle(h) {
+        if is_state && !self.is_vehicle(h) {
             self.counters.st_source += 1;
-            tracing::warn!("state from {}/{} dropped: not the vehicle", h.system_id, h.component_id);
+            tracing::warn!(
+                "state from {}/{} dropped: not the vehicle",
+                h.system_id,
+                h.component_id
+            );
             return;
         }
         match m {
@@ -257,7 +271,9 @@ impl Daemon {
                 let r = state_from_odometry(o);
                 self.on_state(r, t0).await;
             }
-            MavMessage::ATTITUDE_QUATERNION(a) if !self.odometry_seen => self.attitude = Some(a.clone()),
+            MavMessage::ATTITUDE_QUATERNION(a) if !self.odometry_seen => {
+                self.attitude = Some(a.clone())
+            }
             MavMessage::ATTITUDE(a) if !self.odometry_seen => self.euler = Some(a.clone()),
             MavMessage::LOCAL_POSITION_NED(p) if !self.odometry_seen => {
                 let r = match (&self.attitude, &self.euler) {
@@ -326,7 +342,7 @@ impl Daemon {
                     _ => self.counters.st_range += 1,
                 }
                 let n = self.rejects.total();
-                if n <= 10 || n % 100 == 0 {
+                if n <= 10 || n.is_multiple_of(100) {
                     tracing::warn!("state dropped ({n} so far): {e}");
                 }
                 return;
@@ -343,8 +359,12 @@ impl Daemon {
         let (cmd, ev) = self.sup.step(t, &state);
         if cmd.send {
             self.actuate(t, &cmd).await;
-            if self.opts.latencies && self.report.latencies_ns.len() < self.report.latencies_ns.capacity() {
-                self.report.latencies_ns.push(t0.elapsed().as_nanos().min(u32::MAX as u128) as u32);
+            if self.opts.latencies
+                && self.report.latencies_ns.len() < self.report.latencies_ns.capacity()
+            {
+                self.report
+                    .latencies_ns
+                    .push(t0.elapsed().as_nanos().min(u32::MAX as u128) as u32);
             }
         }
         if self.opts.record {
@@ -374,7 +394,9 @@ impl Daemon {
 
     async fn on_gcs(&mut self, _h: &MavHeader, m: &MavMessage) {
         match m {
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) if self.for_us(p.target_system, p.target_component) => {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p)
+                if self.for_us(p.target_system, p.target_component) =>
+            {
                 let ignore_position = p.type_mask.bits() & 0b111 != 0;
                 let v = Vector3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
                 if p.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED
@@ -382,7 +404,11 @@ impl Daemon {
                     || !v.iter().all(|x| x.is_finite() && x.abs() < 1e4)
                 {
                     self.counters.cmd_bad += 1;
-                    tracing::warn!("position target dropped: {:?} frame, mask {:#x}", p.coordinate_frame, p.type_mask.bits());
+                    tracing::warn!(
+                        "position target dropped: {:?} frame, mask {:#x}",
+                        p.coordinate_frame,
+                        p.type_mask.bits()
+                    );
                     return;
                 }
                 tracing::info!("new target {v:?}");
@@ -391,7 +417,9 @@ impl Daemon {
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
                 self.unsupported(c.command, c.target_component, true).await;
             }
-            MavMessage::ODOMETRY(_) | MavMessage::LOCAL_POSITION_NED(_) | MavMessage::ATTITUDE_QUATERNION(_) => {
+            MavMessage::ODOMETRY(_)
+            | MavMessage::LOCAL_POSITION_NED(_)
+            | MavMessage::ATTITUDE_QUATERNION(_) => {
                 // State is taken only from the vehicle link.
                 self.counters.st_source += 1;
             }
@@ -427,7 +455,11 @@ impl Daemon {
                         let _ = tx.send(m);
                     }
                     self.wire
-                        .status(g, MavSeverity::MAV_SEVERITY_CRITICAL, &format!("mode {}", m.name()))
+                        .status(
+                            g,
+                            MavSeverity::MAV_SEVERITY_CRITICAL,
+                            &format!("mode {}", m.name()),
+                        )
                         .await;
                 }
                 Event::Failure {
@@ -443,13 +475,24 @@ impl Daemon {
                             p.label(),
                             law.name()
                         ),
-                        _ => format!("motor {} failed ({})", detection.motor, detection.cause.name()),
+                        _ => format!(
+                            "motor {} failed ({})",
+                            detection.motor,
+                            detection.cause.name()
+                        ),
                     };
-                    self.wire.status(g, MavSeverity::MAV_SEVERITY_CRITICAL, &text).await;
+                    self.wire
+                        .status(g, MavSeverity::MAV_SEVERITY_CRITICAL, &text)
+                        .await;
                     if self.report.detection.is_none() {
                         self.report.detection = Some((detection.motor, detection.time_us));
                         self.wire
-                            .named_float(g, detection.time_us, "detect_s", detection.time_us as f64 * 1e-6)
+                            .named_float(
+                                g,
+                                detection.time_us,
+                                "detect_s",
+                                detection.time_us as f64 * 1e-6,
+                            )
                             .await;
                     }
                 }
@@ -458,18 +501,26 @@ impl Daemon {
                     self.wire.named_float(g, t, "land_n", landing.x).await;
                     self.wire.named_float(g, t, "land_e", landing.y).await;
                     let text = format!("landing at N {:.2} E {:.2}", landing.x, landing.y);
-                    self.wire.status(g, MavSeverity::MAV_SEVERITY_INFO, &text).await;
+                    self.wire
+                        .status(g, MavSeverity::MAV_SEVERITY_INFO, &text)
+                        .await;
                 }
                 Event::Terminated(why) => {
                     let text = match why {
-                        Termination::FlyingMotorFailed(m) => format!("TERMINATE: motor {m} failed in birotor"),
+                        Termination::FlyingMotorFailed(m) => {
+                            format!("TERMINATE: motor {m} failed in birotor")
+                        }
                         Termination::Tilt => "TERMINATE: tilt limit".to_string(),
                     };
-                    self.wire.status(g, MavSeverity::MAV_SEVERITY_EMERGENCY, &text).await;
+                    self.wire
+                        .status(g, MavSeverity::MAV_SEVERITY_EMERGENCY, &text)
+                        .await;
                 }
                 Event::Engaged(l) => {
                     let text = format!("spin up: {} engaged", l.name());
-                    self.wire.status(g, MavSeverity::MAV_SEVERITY_INFO, &text).await;
+                    self.wire
+                        .status(g, MavSeverity::MAV_SEVERITY_INFO, &text)
+                        .await;
                 }
                 Event::Touchdown => {
                     self.wire
@@ -509,14 +560,22 @@ impl Daemon {
             self.stale = 1;
             self.counters.st_stale += 1;
             self.wire
-                .status(&self.gcs, MavSeverity::MAV_SEVERITY_CRITICAL, "state stale: hover thrust")
+                .status(
+                    &self.gcs,
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "state stale: hover thrust",
+                )
                 .await;
             self.heartbeat().await;
         }
         if self.stale == 1 && stale_s >= s.descend_after_s {
             self.stale = 2;
             self.wire
-                .status(&self.gcs, MavSeverity::MAV_SEVERITY_CRITICAL, "state stale: slow descent")
+                .status(
+                    &self.gcs,
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "state stale: slow descent",
+                )
                 .await;
         }
         let cmd = self.sup.stale_command(stale_s);
@@ -536,7 +595,10 @@ impl Daemon {
             Mode::Terminated => MavState::MAV_STATE_FLIGHT_TERMINATION,
         };
         let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-        base.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, self.sup.last_command().armed);
+        base.set(
+            MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+            self.sup.last_command().armed,
+        );
         let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             custom_mode: mode.number(),
             mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
@@ -554,7 +616,11 @@ impl Daemon {
             return;
         }
         let speeds = self.sup.last_command().speeds;
-        let msg = MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(self.last_state_us, &speeds, 0b1111));
+        let msg = MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(
+            self.last_state_us,
+            &speeds,
+            0b1111,
+        ));
         self.wire.send(&self.gcs, &msg).await;
     }
 

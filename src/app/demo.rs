@@ -76,14 +76,22 @@ pub fn main(a: DemoArgs) -> anyhow::Result<()> {
         anyhow::bail!("--motor must be 1-4");
     }
     let started = std::time::Instant::now();
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     let (s, d, kind) = rt.block_on(fly(&a))?;
     let summary = summarise(&a, &s, &d, kind, started.elapsed().as_secs_f64());
-    std::fs::write(a.out.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    std::fs::write(
+        a.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)? + "\n",
+    )?;
     figures(&a.out, &d, kind)?;
     print_summary(&summary, &a.out);
     if summary.final_mode != "LANDED" {
-        anyhow::bail!("the vehicle did not land (final mode {})", summary.final_mode);
+        anyhow::bail!(
+            "the vehicle did not land (final mode {})",
+            summary.final_mode
+        );
     }
     Ok(())
 }
@@ -94,6 +102,10 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         cfg.supervisor.law = l;
     }
     let kind = cfg.supervisor.law;
+    // The demo knows the delay it simulates: the daemon compensates the round trip.
+    if cfg.supervisor.delay_compensation_ms == 0.0 {
+        cfg.supervisor.delay_compensation_ms = 2.0 * a.delay_ms.max(0.0);
+    }
     let mut scn = SitlScenario::load(&a.scenario, &[])?;
     scn.failures = vec![ScheduledFailure {
         t_s: a.hover_s,
@@ -151,9 +163,16 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         r
     };
     let mut done = done_rx.clone();
-    let daemon_task = daemon::run(cfg, vehicle_link, daemon_gcs, dopts, Some(mode_tx), async move {
-        let _ = done.wait_for(|d| *d).await;
-    });
+    let daemon_task = daemon::run(
+        cfg,
+        vehicle_link,
+        daemon_gcs,
+        dopts,
+        Some(mode_tx),
+        async move {
+            let _ = done.wait_for(|d| *d).await;
+        },
+    );
     let drain = async {
         let mut buf = vec![0u8; crate::link::RECV_BUFFER_LEN];
         let mut d = done_rx.clone();
@@ -194,7 +213,8 @@ fn summarise(a: &DemoArgs, s: &SitlReport, d: &DaemonReport, kind: LawKind, wall
             east,
             ..
         }) => (
-            d.landing.map(|l| ((north - l.x).powi(2) + (east - l.y).powi(2)).sqrt()),
+            d.landing
+                .map(|l| ((north - l.x).powi(2) + (east - l.y).powi(2)).sqrt()),
             Some(vertical_speed),
         ),
         _ => (None, None),
@@ -240,13 +260,31 @@ fn print_summary(s: &Summary, out: &Path) {
         Some(x) => format!("{x:.digits$} {unit}"),
         None => "n/a".to_string(),
     };
-    println!("birotor demo: motor {} {}, law {}", s.failed_motor, s.failure, s.law);
+    println!(
+        "birotor demo: motor {} {}, law {}",
+        s.failed_motor, s.failure, s.law
+    );
     println!("  final mode           {}", s.final_mode);
-    println!("  detection latency    {}", opt(s.detection_latency_ms, "ms (vehicle time)", 0));
-    println!("  altitude loss        {}", opt(s.altitude_loss_m, "m (in the 2 s after the failure)", 3));
-    println!("  landing error        {}", opt(s.landing_error_m, "m from the planned point", 3));
-    println!("  touchdown speed      {}", opt(s.touchdown_speed_m_s, "m/s", 2));
-    println!("  max tilt             {:.1}° (after the failure)", s.max_tilt_deg);
+    println!(
+        "  detection latency    {}",
+        opt(s.detection_latency_ms, "ms (vehicle time)", 0)
+    );
+    println!(
+        "  altitude loss        {}",
+        opt(s.altitude_loss_m, "m (in the 2 s after the failure)", 3)
+    );
+    println!(
+        "  landing error        {}",
+        opt(s.landing_error_m, "m from the planned point", 3)
+    );
+    println!(
+        "  touchdown speed      {}",
+        opt(s.touchdown_speed_m_s, "m/s", 2)
+    );
+    println!(
+        "  max tilt             {:.1}° (after the failure)",
+        s.max_tilt_deg
+    );
     println!(
         "  flown                {:.1} s of vehicle time in {:.2} s of wall time",
         s.vehicle_time_s, s.wall_time_s

@@ -89,7 +89,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         Some(e) => e,
         None => scn.links.gcs.parse().context("links.gcs")?,
     };
-    if !(a.speed.is_finite() && a.speed > 0.0) || !(a.delay_ms.is_finite() && a.delay_ms >= 0.0) {
+    if !(a.speed.is_finite() && a.speed > 0.0 && a.delay_ms.is_finite() && a.delay_ms >= 0.0) {
         anyhow::bail!("--speed must be > 0 and --delay-ms >= 0");
     }
     let opts = SitlOptions {
@@ -100,10 +100,16 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         tlog: a.tlog,
         record: false,
     };
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     rt.block_on(async move {
-        let link = UdpLink::open(&link).await.with_context(|| format!("opening {link}"))?;
-        let gcs = UdpLink::open(&gcs).await.with_context(|| format!("opening {gcs}"))?;
+        let link = UdpLink::open(&link)
+            .await
+            .with_context(|| format!("opening {link}"))?;
+        let gcs = UdpLink::open(&gcs)
+            .await
+            .with_context(|| format!("opening {gcs}"))?;
         let r = run(scn, link, Some(gcs), opts, shutdown_signal()).await?;
         tracing::info!("sitl stopped at t = {:.2} s", r.end_us as f64 * 1e-6);
         Ok(())
@@ -180,7 +186,11 @@ pub async fn run(
         if s.done() {
             break;
         }
-        let release = s.outbox.front().map(|m| m.0).or(s.inbox.front().map(|m| m.0));
+        let release = s
+            .outbox
+            .front()
+            .map(|m| m.0)
+            .or(s.inbox.front().map(|m| m.0));
         tokio::select! {
             _ = &mut stop => break,
             r = s.link.recv(&mut buf) => match r {
@@ -227,7 +237,10 @@ pub async fn run(
     Ok(s.report)
 }
 
-async fn recv_opt(link: Option<&UdpLink>, buf: &mut [u8]) -> std::io::Result<(usize, std::net::SocketAddr)> {
+async fn recv_opt(
+    link: Option<&UdpLink>,
+    buf: &mut [u8],
+) -> std::io::Result<(usize, std::net::SocketAddr)> {
     match link {
         Some(l) => l.recv(buf).await,
         None => std::future::pending().await,
@@ -268,7 +281,8 @@ impl Sitl {
                 } else if self.opts.delay.is_zero() {
                     self.held = cmd.speeds;
                 } else {
-                    self.inbox.push_back((Instant::now() + self.opts.delay, cmd.speeds));
+                    self.inbox
+                        .push_back((Instant::now() + self.opts.delay, cmd.speeds));
                 }
             }
             MavMessage::COMMAND_LONG(c) if addressed(c) => self.command(c, from_gcs).await,
@@ -306,7 +320,8 @@ impl Sitl {
         let ev = self.veh.advance(cmd);
         if !self.report.failures.is_empty() {
             let tilt = self.veh.state().tilt().to_degrees();
-            self.report.max_tilt_after_failure_deg = self.report.max_tilt_after_failure_deg.max(tilt);
+            self.report.max_tilt_after_failure_deg =
+                self.report.max_tilt_after_failure_deg.max(tilt);
         }
         if self.opts.record {
             let p = self.veh.state().position;
@@ -324,10 +339,15 @@ impl Sitl {
             match e {
                 VehicleEvent::Failure { motor, kind, t_us } => {
                     self.report.failures.push(e);
-                    self.to_gcs_status(MavSeverity::MAV_SEVERITY_WARNING, &format!("motor {motor} {}", kind.name()))
-                        .await;
+                    self.gcs_status(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("motor {motor} {}", kind.name()),
+                    )
+                    .await;
                     if let Some(g) = self.gcs.as_ref() {
-                        self.wire.named_float(g, t_us, "fail_s", t_us as f64 * 1e-6).await;
+                        self.wire
+                            .named_float(g, t_us, "fail_s", t_us as f64 * 1e-6)
+                            .await;
                     }
                 }
                 VehicleEvent::Touchdown {
@@ -337,13 +357,15 @@ impl Sitl {
                     east,
                 } => {
                     self.report.touchdown = Some(e);
-                    self.to_gcs_status(
+                    self.gcs_status(
                         MavSeverity::MAV_SEVERITY_INFO,
                         &format!("touchdown {vertical_speed:.2} m/s"),
                     )
                     .await;
                     if let Some(g) = self.gcs.as_ref() {
-                        self.wire.named_float(g, t_us, "td_vz", vertical_speed).await;
+                        self.wire
+                            .named_float(g, t_us, "td_vz", vertical_speed)
+                            .await;
                         self.wire.named_float(g, t_us, "td_n", north).await;
                         self.wire.named_float(g, t_us, "td_e", east).await;
                     }
@@ -352,7 +374,7 @@ impl Sitl {
         }
     }
 
-    async fn to_gcs_status(&mut self, sev: MavSeverity, text: &str) {
+    async fn gcs_status(&mut self, sev: MavSeverity, text: &str) {
         if let Some(g) = self.gcs.as_ref() {
             self.wire.status(g, sev, text).await;
         } else {
@@ -366,8 +388,12 @@ impl Sitl {
                 Ok(ev) => {
                     self.report_events(&ev).await;
                     if c.param1 == crate::sim::vehicle::FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
-                        let t = if self.veh.signal_cut { "state stream cut" } else { "state stream back" };
-                        self.to_gcs_status(MavSeverity::MAV_SEVERITY_WARNING, t).await;
+                        let t = if self.veh.signal_cut {
+                            "state stream cut"
+                        } else {
+                            "state stream back"
+                        };
+                        self.gcs_status(MavSeverity::MAV_SEVERITY_WARNING, t).await;
                         if !self.veh.signal_cut && self.opts.lockstep {
                             self.send_state().await;
                         }
@@ -375,7 +401,10 @@ impl Sitl {
                     MavResult::MAV_RESULT_ACCEPTED
                 }
                 Err(d) => {
-                    tracing::warn!("injection denied ({d:?}): {:?}", (c.param1, c.param2, c.param3));
+                    tracing::warn!(
+                        "injection denied ({d:?}): {:?}",
+                        (c.param1, c.param2, c.param3)
+                    );
                     MavResult::MAV_RESULT_DENIED
                 }
             }
@@ -421,7 +450,9 @@ impl Sitl {
             self.wire.send(g, &hb).await;
             if self.bad_actuators > 0 {
                 let t = self.veh.time_us();
-                self.wire.named_int(g, t, "act_bad", self.bad_actuators).await;
+                self.wire
+                    .named_int(g, t, "act_bad", self.bad_actuators)
+                    .await;
             }
         }
     }
@@ -437,34 +468,47 @@ impl Sitl {
             return;
         }
         let s = *self.veh.state();
-        let (rpm, volt, amp, flags, online) = self.veh.esc();
-        self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s))).await;
-        self.emit(false, MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)))
+        let esc = self.veh.esc();
+        let (rpm, volt, amp) = (esc.speed_rad_s, esc.voltage_v, esc.current_a);
+        self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s)))
             .await;
+        self.emit(
+            false,
+            MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)),
+        )
+        .await;
         let tel = self.scn.telemetry;
         if self.veh.flags_changed || t >= self.next_esc_info_us {
             self.veh.flags_changed = false;
             self.next_esc_info_us = t + (1e6 / tel.esc_info_hz) as u64;
-            let info = MavMessage::ESC_INFO(esc_info_message(t, &flags, &online));
+            let info = MavMessage::ESC_INFO(esc_info_message(t, &esc.failure_flags, &esc.online));
             self.emit(false, info.clone()).await;
             self.emit(true, info).await;
         }
         if t >= self.next_gcs_state_us {
             self.next_gcs_state_us = t + (1e6 / tel.gcs_state_hz) as u64;
-            self.emit(true, MavMessage::ATTITUDE(attitude_from_state(t, &s))).await;
-            self.emit(true, MavMessage::LOCAL_POSITION_NED(local_position_ned_from_state(t, &s)))
+            self.emit(true, MavMessage::ATTITUDE(attitude_from_state(t, &s)))
                 .await;
+            self.emit(
+                true,
+                MavMessage::LOCAL_POSITION_NED(local_position_ned_from_state(t, &s)),
+            )
+            .await;
         }
         if t >= self.next_gcs_esc_us {
             self.next_gcs_esc_us = t + (1e6 / tel.gcs_esc_hz) as u64;
-            self.emit(true, MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)))
-                .await;
+            self.emit(
+                true,
+                MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)),
+            )
+            .await;
         }
     }
 
     async fn emit(&mut self, to_gcs: bool, msg: MavMessage) {
         if !self.opts.lockstep && !self.opts.delay.is_zero() {
-            self.outbox.push_back((Instant::now() + self.opts.delay, to_gcs, msg));
+            self.outbox
+                .push_back((Instant::now() + self.opts.delay, to_gcs, msg));
             return;
         }
         self.send_now(to_gcs, &msg).await;
@@ -500,6 +544,13 @@ fn addressed(c: &COMMAND_LONG_DATA) -> bool {
 }
 
 /// Build HIL_ACTUATOR_CONTROLS the way a controller would (tests and benches).
-pub fn actuator_message(t_us: u64, speeds: &[f64; 4], omega_max: f64, lockstep: bool) -> MavMessage {
-    MavMessage::HIL_ACTUATOR_CONTROLS(actuators_from_speeds(t_us, speeds, omega_max, true, lockstep))
+pub fn actuator_message(
+    t_us: u64,
+    speeds: &[f64; 4],
+    omega_max: f64,
+    lockstep: bool,
+) -> MavMessage {
+    MavMessage::HIL_ACTUATOR_CONTROLS(actuators_from_speeds(
+        t_us, speeds, omega_max, true, lockstep,
+    ))
 }

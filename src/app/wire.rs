@@ -1,6 +1,8 @@
 //! What both programs do at the MAVLink edge: frame and send a message on a link, decode what
 //! arrives, log every frame to the tlog with wall-clock UNIX µs stamps.
-use crate::link::dialect::{MavSeverity, NAMED_VALUE_FLOAT_DATA, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA};
+use crate::link::dialect::{
+    MavSeverity, NAMED_VALUE_FLOAT_DATA, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA,
+};
 use crate::link::{decode, DecodeCounters, Framer, MavHeader, MavMessage, Tlog, UdpLink};
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};

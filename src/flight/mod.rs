@@ -7,6 +7,7 @@ pub mod law;
 pub mod pid;
 pub mod planner;
 pub mod plant;
+pub mod predictor;
 pub mod quad;
 pub mod rotors;
 pub mod state;

@@ -7,6 +7,7 @@
 use super::detector::{Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, Telemetry};
 use super::law::{Law, LawKind, LawsConfig, Reference};
 use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
+use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
 use super::rotors::{invert_pair, invert_quad, Pair};
 use super::state::State;
@@ -115,6 +116,10 @@ pub struct SupervisorConfig {
     /// reaches this the handover is flown by backstepping, then the PID takes over. 0 = never.
     #[serde(default)]
     pub pid_engage_spin_rad_s: f64,
+    /// Known round-trip transport delay (state out, command back) to compensate by predicting
+    /// the state forward with the vehicle model; rounded to control periods. 0 = none.
+    #[serde(default)]
+    pub delay_compensation_ms: f64,
     #[serde(default)]
     pub start: Option<ExplicitStart>,
 }
@@ -131,6 +136,7 @@ impl Validate for SupervisorConfig {
         positive("touchdown.progress_m", self.touchdown.progress_m)?;
         positive("terminate_tilt_deg", self.terminate_tilt_deg)?;
         crate::config::non_negative("pid_engage_spin_rad_s", self.pid_engage_spin_rad_s)?;
+        crate::config::non_negative("delay_compensation_ms", self.delay_compensation_ms)?;
         positive("stale.report_after_s", self.stale.report_after_s)?;
         if self.stale.descend_after_s <= self.stale.report_after_s {
             return Err(KeyError::new(
@@ -239,6 +245,7 @@ pub struct Supervisor {
     telemetry: Telemetry,
     detections: [Option<Detection>; 4],
     reference: Option<Vector3<f64>>,
+    predictor: Predictor,
 }
 
 impl Supervisor {
@@ -268,6 +275,12 @@ impl Supervisor {
             telemetry: Telemetry::Waiting,
             detections: [None; 4],
             reference: None,
+            predictor: Predictor::new(
+                vehicle,
+                (cfg.delay_compensation_ms / 1000.0 / period_s).round() as usize,
+                period_s,
+                1000.0,
+            ),
             cfg,
         }
     }
@@ -378,7 +391,13 @@ impl Supervisor {
                 } else {
                     self.cfg.law
                 };
-                self.law = Some(Law::new(first, &self.laws, &self.vehicle, pair, self.period_s));
+                self.law = Some(Law::new(
+                    first,
+                    &self.laws,
+                    &self.vehicle,
+                    pair,
+                    self.period_s,
+                ));
                 // The plan is made at the next state, from where the vehicle is then.
                 self.plan = None;
                 self.set_mode(Mode::Emergency, ev);
@@ -438,10 +457,15 @@ impl Supervisor {
         if self.mode == Mode::Waiting {
             self.start(time_us, state, &mut ev);
         }
+        // The laws fly the state predicted for when this command acts; safety checks and
+        // touchdown use the measured one.
+        let measured = *state;
+        let predicted = self.predictor.predict(state);
+        let state = &predicted;
         let cmd = match self.mode {
             Mode::Waiting => Command::default(),
             Mode::Nominal => self.nominal(state),
-            Mode::Emergency => self.emergency(time_us, state, &mut ev),
+            Mode::Emergency => self.emergency(time_us, state, &measured, &mut ev),
             Mode::Landed | Mode::Terminated => Command {
                 speeds: [0.0; 4],
                 armed: false,
@@ -449,6 +473,7 @@ impl Supervisor {
                 saturated: false,
             },
         };
+        self.predictor.record(&cmd.speeds);
         self.last = cmd;
         (cmd, ev)
     }
@@ -508,8 +533,14 @@ impl Supervisor {
         }
     }
 
-    fn emergency(&mut self, time_us: u64, state: &State, ev: &mut Events) -> Command {
-        if state.tilt() > self.cfg.terminate_tilt_deg.to_radians() {
+    fn emergency(
+        &mut self,
+        time_us: u64,
+        state: &State,
+        measured: &State,
+        ev: &mut Events,
+    ) -> Command {
+        if measured.tilt() > self.cfg.terminate_tilt_deg.to_radians() {
             self.terminate(Termination::Tilt, ev);
             return self.last;
         }
@@ -538,10 +569,11 @@ impl Supervisor {
             Some(p) => (p.0, &p.1),
             None => return self.last,
         };
-        let t = time_us.saturating_sub(t0) as f64 * 1e-6;
+        let lead = self.predictor.delay_periods() as f64 * self.period_s;
+        let t = time_us.saturating_sub(t0) as f64 * 1e-6 + lead;
         let r: Reference = traj.reference(t);
         let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
-        if descending && self.touched_down(time_us, state) {
+        if descending && self.touched_down(time_us, measured) {
             ev.push(Event::Touchdown);
             self.law = None;
             self.set_mode(Mode::Landed, ev);
@@ -555,9 +587,14 @@ impl Supervisor {
         if self.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
             if let Some(pair) = self.pair {
                 self.handover = false;
-                let mut pid = Law::new(LawKind::Pid, &self.laws, &self.vehicle, pair, self.period_s);
+                let mut pid =
+                    Law::new(LawKind::Pid, &self.laws, &self.vehicle, pair, self.period_s);
                 // Bumpless: the PID's θd filter starts where the hand-over law's is.
-                if let Some((y, dy)) = self.law.as_mut().and_then(|l| l.attitude_loop().filter().state()) {
+                if let Some((y, dy)) = self
+                    .law
+                    .as_mut()
+                    .and_then(|l| l.attitude_loop().filter().state())
+                {
                     pid.attitude_loop().filter_mut().start_at(y, dy);
                 }
                 self.law = Some(pid);

@@ -97,7 +97,10 @@ impl Validate for SitlScenario {
         for (i, f) in self.failures.iter().enumerate() {
             non_negative(&format!("failures[{i}].t_s"), f.t_s)?;
             if !(1..=4).contains(&f.motor) {
-                return Err(KeyError::new(format!("failures[{i}].motor"), "motors are numbered 1-4"));
+                return Err(KeyError::new(
+                    format!("failures[{i}].motor"),
+                    "motors are numbered 1-4",
+                ));
             }
         }
         self.vehicle.validate().map_err(|e| e.within("vehicle"))
@@ -113,8 +116,17 @@ impl SitlScenario {
 /// What happened during a period, for the shell to report.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum VehicleEvent {
-    Failure { motor: u8, kind: FailureKind, t_us: u64 },
-    Touchdown { t_us: u64, vertical_speed: f64, north: f64, east: f64 },
+    Failure {
+        motor: u8,
+        kind: FailureKind,
+        t_us: u64,
+    },
+    Touchdown {
+        t_us: u64,
+        vertical_speed: f64,
+        north: f64,
+        east: f64,
+    },
 }
 
 /// An injection the vehicle does not model.
@@ -240,12 +252,18 @@ impl SimVehicle {
 
     /// MAV_CMD_INJECT_FAILURE's parameters (SPEC §8). Instance 0 is every motor; NaN uses the
     /// bitmask in param4.
-    pub fn inject(&mut self, unit: f32, kind: f32, instance: f32, mask: f32) -> Result<VehicleEvents, Denied> {
+    pub fn inject(
+        &mut self,
+        unit: f32,
+        kind: f32,
+        instance: f32,
+        mask: f32,
+    ) -> Result<VehicleEvents, Denied> {
         let mut ev = VehicleEvents::default();
         if unit == FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
             match kind {
-                k if k == 1.0 => self.signal_cut = true,
-                k if k == 0.0 => self.signal_cut = false,
+                1.0 => self.signal_cut = true,
+                0.0 => self.signal_cut = false,
                 _ => return Err(Denied::Type),
             }
             return Ok(ev);
@@ -254,9 +272,9 @@ impl SimVehicle {
             return Err(Denied::Unit);
         }
         let kind = match kind {
-            k if k == 0.0 => FailureKind::Ok,
-            k if k == 1.0 => FailureKind::Off,
-            k if k == 4.0 => FailureKind::Prop,
+            0.0 => FailureKind::Ok,
+            1.0 => FailureKind::Off,
+            4.0 => FailureKind::Prop,
             _ => return Err(Denied::Type),
         };
         let motors: u8 = if instance.is_nan() {
@@ -279,17 +297,27 @@ impl SimVehicle {
         Ok(ev)
     }
 
-    /// ESC telemetry now: speeds (rad/s), voltage, current, failure flags, online bits.
-    pub fn esc(&self) -> ([f64; 4], [f64; 4], [f64; 4], [u16; 4], [bool; 4]) {
+    /// ESC telemetry now.
+    pub fn esc(&self) -> EscReading {
         let h = self.plant.health();
         let v = self.plant.vehicle().esc.voltage_v;
         let generic = crate::link::dialect::EscFailureFlags::ESC_FAILURE_GENERIC.bits();
-        (
-            *self.plant.rotor_speeds(),
-            [v; 4],
-            [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
-            [0, 1, 2, 3].map(|i| if h[i] == MotorHealth::Off { generic } else { 0 }),
-            [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
-        )
+        EscReading {
+            speed_rad_s: *self.plant.rotor_speeds(),
+            voltage_v: [v; 4],
+            current_a: [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
+            failure_flags: [0, 1, 2, 3].map(|i| if h[i] == MotorHealth::Off { generic } else { 0 }),
+            online: [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
+        }
     }
+}
+
+/// What the four ESCs report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EscReading {
+    pub speed_rad_s: [f64; 4],
+    pub voltage_v: [f64; 4],
+    pub current_a: [f64; 4],
+    pub failure_flags: [u16; 4],
+    pub online: [bool; 4],
 }
