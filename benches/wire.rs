@@ -1,0 +1,357 @@
+//! `cargo bench --bench wire`: the MAVLink programs' speed on loopback UDP.
+//!
+//! 1. The 30 s case study over UDP in lockstep (SITL and daemon, each on its own sockets): wall
+//!    time and multiple of real time.
+//! 2. The daemon's receive-to-send time of one state → actuator answer, stamped in process.
+//! 3. The loopback round trip seen by a plant player in another thread.
+//! 4. Heap allocations per control tick in steady state (a counting allocator).
+//! 5. The largest transport delay each law still lands with (lockstep demo runs).
+//! 6. The daemon's resident memory as a separate process.
+use birotor::app::daemon::{self, DaemonOptions};
+use birotor::app::daemon_config::DaemonConfig;
+use birotor::app::sitl::{self, SitlOptions};
+use birotor::flight::law::LawKind;
+use birotor::link::convert::{esc_status_message, odometry_from_state};
+use birotor::link::{decode, DecodeCounters, Endpoint, Framer, MavMessage, UdpLink};
+use birotor::sim::vehicle::{FailureKind, ScheduledFailure, SimVehicle, SitlScenario};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+static COUNT: AtomicBool = AtomicBool::new(false);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if COUNT.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn ep(s: &str) -> Endpoint {
+    s.parse().expect("endpoint")
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+/// SITL and daemon in one runtime on loopback; returns wall seconds and the daemon's report.
+async fn fly(
+    scn: SitlScenario,
+    cfg: DaemonConfig,
+    sopts: SitlOptions,
+    dopts: DaemonOptions,
+) -> (f64, daemon::DaemonReport, sitl::SitlReport) {
+    let v = UdpLink::open(&ep("udpin:127.0.0.1:0")).await.expect("bind");
+    let port = v.local_addr().expect("addr").port();
+    let sink = UdpLink::open(&ep("udpin:127.0.0.1:0")).await.expect("bind");
+    let g = format!(
+        "udpout:127.0.0.1:{}",
+        sink.local_addr().expect("addr").port()
+    );
+    let dg = UdpLink::open(&ep(&g)).await.expect("gcs");
+    let sg = UdpLink::open(&ep(&g)).await.expect("gcs");
+    let sl = UdpLink::open(&ep(&format!("udpout:127.0.0.1:{port}")))
+        .await
+        .expect("link");
+    let (done_tx, done_rx) = tokio::sync::watch::channel(false);
+    let t0 = Instant::now();
+    let s = async {
+        let r = sitl::run(scn, sl, Some(sg), sopts, std::future::pending()).await;
+        let _ = done_tx.send(true);
+        r
+    };
+    let mut done = done_rx.clone();
+    let d = daemon::run(cfg, v, dg, dopts, None, async move {
+        let _ = done.wait_for(|x| *x).await;
+    });
+    let (s, d) = tokio::join!(s, d);
+    (
+        t0.elapsed().as_secs_f64(),
+        d.expect("daemon"),
+        s.expect("sitl"),
+    )
+}
+
+fn lockstep(duration_s: f64) -> SitlOptions {
+    SitlOptions {
+        lockstep: true,
+        speed: 1.0,
+        delay: Duration::ZERO,
+        duration_s: Some(duration_s),
+        tlog: None,
+        record: false,
+    }
+}
+
+fn pct(v: &mut [u32], p: f64) -> f64 {
+    v.sort_unstable();
+    let i = ((v.len() as f64 - 1.0) * p).round() as usize;
+    v.get(i).copied().unwrap_or(0) as f64 / 1000.0
+}
+
+fn case_study_over_udp() {
+    let rt = rt();
+    let mut walls = Vec::new();
+    for _ in 0..7 {
+        let scn =
+            SitlScenario::load(Path::new("config/sitl-case-study.toml"), &[]).expect("scenario");
+        let mut cfg =
+            DaemonConfig::load(Path::new("config/daemon-case-study.toml"), &[]).expect("cfg");
+        cfg.supervisor.law = LawKind::Pid;
+        let dopts = DaemonOptions {
+            lockstep: true,
+            ..Default::default()
+        };
+        let (wall, _, _) = rt.block_on(fly(scn, cfg, lockstep(30.0), dopts));
+        walls.push(wall);
+    }
+    walls.sort_by(f64::total_cmp);
+    let med = walls[walls.len() / 2];
+    println!(
+        "case study 30 s over UDP, lockstep: median {:.1} ms (min {:.1}), {:.0}x real time",
+        med * 1e3,
+        walls[0] * 1e3,
+        30.0 / med
+    );
+}
+
+fn hover_with_failure(law: LawKind, delay_ms: f64) -> (SitlScenario, DaemonConfig) {
+    let mut scn = SitlScenario::load(Path::new("config/sitl-hover.toml"), &[]).expect("scenario");
+    scn.failures = vec![ScheduledFailure {
+        t_s: 5.0,
+        motor: 2,
+        kind: FailureKind::Off,
+    }];
+    let mut cfg = DaemonConfig::load(Path::new("config/daemon.toml"), &[]).expect("cfg");
+    cfg.supervisor.law = law;
+    cfg.supervisor.delay_compensation_ms = 2.0 * delay_ms;
+    (scn, cfg)
+}
+
+fn daemon_latency_and_allocations() {
+    let rt = rt();
+    let (scn, cfg) = hover_with_failure(LawKind::Backstepping, 0.0);
+    let dopts = DaemonOptions {
+        lockstep: true,
+        latencies: true,
+        ..Default::default()
+    };
+    let (_, d, _) = rt.block_on(fly(scn.clone(), cfg.clone(), lockstep(60.0), dopts));
+    let mut l = d.latencies_ns;
+    let n = l.len();
+    let (p50, p99, p999) = (pct(&mut l, 0.5), pct(&mut l, 0.99), pct(&mut l, 0.999));
+    let max = l.last().copied().unwrap_or(0) as f64 / 1000.0;
+    println!(
+        "daemon receive-to-send ({n} ticks: hover, failure, birotor landing): p50 {p50:.1} µs, p99 {p99:.1} µs, p99.9 {p999:.1} µs, max {max:.1} µs"
+    );
+    // Allocations: count over a whole 60 s lockstep flight of both programs, then subtract a
+    // 30 s one, so start-up and tear-down cancel and what is left is per tick.
+    let count = |dur: f64| {
+        let dopts = DaemonOptions {
+            lockstep: true,
+            ..Default::default()
+        };
+        ALLOCS.store(0, Ordering::Relaxed);
+        COUNT.store(true, Ordering::Relaxed);
+        rt.block_on(fly(scn.clone(), cfg.clone(), lockstep(dur), dopts));
+        COUNT.store(false, Ordering::Relaxed);
+        ALLOCS.load(Ordering::Relaxed)
+    };
+    let (a30, a60) = (count(30.0), count(60.0));
+    println!(
+        "heap allocations, SITL + daemon in lockstep: {a30} for 30 s, {a60} for 60 s: {:.3} per control tick in steady state",
+        (a60 as f64 - a30 as f64) / 3000.0
+    );
+}
+
+/// A plant player in its own thread: sends ODOMETRY + ESC_STATUS, waits for the answer.
+fn loopback_round_trip() {
+    let cfg = DaemonConfig::load(Path::new("config/daemon.toml"), &[]).expect("cfg");
+    let (port_tx, port_rx) = std::sync::mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon = std::thread::spawn(move || {
+        rt().block_on(async move {
+            let v = UdpLink::open(&ep("udpin:127.0.0.1:0")).await.expect("bind");
+            let _ = port_tx.send(v.local_addr().expect("addr").port());
+            let sink = UdpLink::open(&ep("udpin:127.0.0.1:0")).await.expect("bind");
+            let g = UdpLink::open(&ep(&format!(
+                "udpout:127.0.0.1:{}",
+                sink.local_addr().expect("a").port()
+            )))
+            .await
+            .expect("gcs");
+            let opts = DaemonOptions {
+                lockstep: true,
+                ..Default::default()
+            };
+            let _ = daemon::run(cfg, v, g, opts, None, async {
+                let _ = stop_rx.await;
+            })
+            .await;
+        })
+    });
+    let port = port_rx.recv().expect("port");
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    sock.connect(("127.0.0.1", port)).expect("connect");
+    sock.set_read_timeout(Some(Duration::from_secs(2)))
+        .expect("timeout");
+    let scn = SitlScenario::load(Path::new("config/sitl-hover.toml"), &[]).expect("scenario");
+    let omega_max = scn.vehicle.max_rotor_speed_rad_s;
+    let mut veh = SimVehicle::new(&scn);
+    let mut framer = Framer::new(1, 1);
+    let mut out = Vec::new();
+    let mut buf = vec![0u8; 65536];
+    let mut counters = DecodeCounters::default();
+    let mut rtt = Vec::with_capacity(6000);
+    for _ in 0..6000 {
+        let t = veh.time_us();
+        let s = *veh.state();
+        let e = veh.esc();
+        let t0 = Instant::now();
+        framer.encode(
+            &MavMessage::ESC_STATUS(esc_status_message(
+                t,
+                &e.speed_rad_s,
+                &e.voltage_v,
+                &e.current_a,
+            )),
+            &mut out,
+        );
+        let _ = sock.send(&out);
+        framer.encode(&MavMessage::ODOMETRY(odometry_from_state(t, &s)), &mut out);
+        let _ = sock.send(&out);
+        let mut cmd = None;
+        while cmd.is_none() {
+            let Ok(n) = sock.recv(&mut buf) else { break };
+            for f in decode(&buf[..n], &mut counters).flatten() {
+                if let MavMessage::HIL_ACTUATOR_CONTROLS(a) = f.msg {
+                    if a.time_usec == t {
+                        cmd = Some(
+                            birotor::link::convert::speeds_from_actuators(&a, omega_max).speeds,
+                        );
+                    }
+                }
+            }
+        }
+        rtt.push(t0.elapsed().as_nanos() as u32);
+        veh.advance(&cmd.unwrap_or([0.0; 4]));
+    }
+    let _ = stop_tx.send(());
+    let _ = daemon.join();
+    let (p50, p99, p999) = (
+        pct(&mut rtt, 0.5),
+        pct(&mut rtt, 0.99),
+        pct(&mut rtt, 0.999),
+    );
+    let max = rtt.last().copied().unwrap_or(0) as f64 / 1000.0;
+    println!("loopback round trip seen by a plant player (6000 ticks): p50 {p50:.1} µs, p99 {p99:.1} µs, p99.9 {p999:.1} µs, max {max:.1} µs");
+}
+
+fn largest_delay() {
+    let rt = rt();
+    for law in [LawKind::Pid, LawKind::Backstepping] {
+        let mut best = None;
+        for delay in [0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 50.0] {
+            let (scn, cfg) = hover_with_failure(law, delay);
+            let mut sopts = lockstep(120.0);
+            sopts.delay = Duration::from_secs_f64(delay / 1000.0);
+            sopts.record = true;
+            let (_, d, s) = rt.block_on(fly(
+                scn,
+                cfg,
+                sopts,
+                DaemonOptions {
+                    lockstep: true,
+                    ..Default::default()
+                },
+            ));
+            let miss = match (s.touchdown, d.landing) {
+                (
+                    Some(birotor::sim::vehicle::VehicleEvent::Touchdown { north, east, .. }),
+                    Some(l),
+                ) => ((north - l.x).powi(2) + (east - l.y).powi(2)).sqrt(),
+                _ => f64::INFINITY,
+            };
+            let ok = d.mode == birotor::flight::supervisor::Mode::Landed && miss <= 0.2;
+            if ok {
+                best = Some(delay);
+            } else {
+                break;
+            }
+        }
+        match best {
+            Some(d) => println!("largest delay each way that still lands within 0.2 m, {}: {d} ms (with compensation)", law.name()),
+            None => println!("largest delay each way that still lands within 0.2 m, {}: none (fails at 0 ms)", law.name()),
+        }
+    }
+}
+
+fn resident_memory() {
+    let bin = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/birotor");
+    if !bin.exists() {
+        println!("daemon resident memory: skipped (build target/release/birotor first)");
+        return;
+    }
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .unwrap_or(24540);
+    let spawn = |args: &[&str]| std::process::Command::new(&bin).args(args).spawn();
+    let v_in = format!("udpin:127.0.0.1:{port}");
+    let v_out = format!("udpout:127.0.0.1:{port}");
+    let Ok(mut d) = spawn(&["daemon", "--vehicle", &v_in, "--gcs", "udpout:127.0.0.1:9"]) else {
+        println!("daemon resident memory: could not start the daemon");
+        return;
+    };
+    std::thread::sleep(Duration::from_millis(200));
+    let sitl = spawn(&[
+        "sitl",
+        "--link",
+        &v_out,
+        "--gcs",
+        "udpout:127.0.0.1:9",
+        "--duration-s",
+        "3",
+    ]);
+    std::thread::sleep(Duration::from_millis(2000));
+    let rss = std::fs::read_to_string(format!("/proc/{}/status", d.id()))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS"))
+                .map(str::to_string)
+        });
+    let _ = d.kill();
+    let _ = d.wait();
+    if let Ok(mut s) = sitl {
+        let _ = s.wait();
+    }
+    println!(
+        "daemon resident memory, flying a real-time hover as a process: {}",
+        rss.unwrap_or_else(|| "unknown".into())
+    );
+}
+
+fn main() {
+    // `cargo bench` passes --bench; nothing else to parse.
+    case_study_over_udp();
+    daemon_latency_and_allocations();
+    loopback_round_trip();
+    largest_delay();
+    resident_memory();
+}
