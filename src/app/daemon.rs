@@ -10,7 +10,7 @@ use crate::flight::supervisor::{Command, Event, Events, Mode, Supervisor, Termin
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
     esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
-    state_from_euler_and_position, state_from_odometry, RejectCounts, Rejected,
+    state_from_euler_and_position, state_from_odometry, EscStatus, RejectCounts, Rejected,
 };
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
@@ -286,15 +286,7 @@ impl Daemon {
                 }
             }
             MavMessage::ESC_STATUS(e) => match esc_status_from_message(e) {
-                Ok(s) => {
-                    let sample = EscSample {
-                        time_us: s.time_usec,
-                        speed_rad_s: s.rpm_rad_s.map(f64::abs),
-                        current_a: s.current_a,
-                    };
-                    let ev = self.sup.on_esc(&sample);
-                    self.events(&ev).await;
-                }
+                Ok(s) => self.on_esc(&s).await,
                 Err(e) => self.esc_rejected(e),
             },
             MavMessage::ESC_INFO(e) => match esc_info_from_message(e) {
@@ -310,20 +302,25 @@ impl Daemon {
                 Err(e) => self.esc_rejected(e),
             },
             MavMessage::ESC_TELEMETRY_1_TO_4(e) => {
+                // It carries no time stamp: take the latest state's vehicle time.
                 let s = esc_status_from_telemetry_1_to_4(e, self.last_state_us);
-                let sample = EscSample {
-                    time_us: s.time_usec,
-                    speed_rad_s: s.rpm_rad_s.map(f64::abs),
-                    current_a: s.current_a,
-                };
-                let ev = self.sup.on_esc(&sample);
-                self.events(&ev).await;
+                self.on_esc(&s).await;
             }
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
                 self.unsupported(c.command, c.target_component, false).await;
             }
             _ => {}
         }
+    }
+
+    async fn on_esc(&mut self, s: &EscStatus) {
+        let sample = EscSample {
+            time_us: s.time_usec,
+            speed_rad_s: s.rpm_rad_s.map(f64::abs),
+            current_a: s.current_a,
+        };
+        let ev = self.sup.on_esc(&sample);
+        self.events(&ev).await;
     }
 
     fn esc_rejected(&mut self, e: Rejected) {
