@@ -48,6 +48,11 @@ impl Predictor {
         *self.model.state()
     }
 
+    /// The command the motors are executing now: the oldest still in flight (None without delay).
+    pub fn in_effect(&self) -> Option<&[f64; 4]> {
+        self.history.get(self.next)
+    }
+
     /// The command just sent.
     pub fn record(&mut self, command: &[f64; 4]) {
         if self.history.is_empty() {

@@ -334,7 +334,9 @@ impl Supervisor {
     /// ESC_STATUS (or ESC_TELEMETRY_1_TO_4) arrived.
     pub fn on_esc(&mut self, s: &EscSample) -> Events {
         let mut ev = Events::default();
-        let d = self.detector.update(&self.last.speeds, s);
+        // Judge the motors against what they are executing, not what was just sent.
+        let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        let d = self.detector.update(&cmd, s);
         self.after_detector(d, &mut ev);
         ev
     }
@@ -342,7 +344,8 @@ impl Supervisor {
     /// ESC_INFO arrived.
     pub fn on_esc_flags(&mut self, f: &EscFlags) -> Events {
         let mut ev = Events::default();
-        let d = self.detector.update_flags(&self.last.speeds, f);
+        let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        let d = self.detector.update_flags(&cmd, f);
         self.after_detector(d, &mut ev);
         ev
     }

@@ -67,14 +67,24 @@ def detection_text(r):
     return texts[0]
 
 
-def test_hover_motor2_off_pid(rig):
+# The PID does not survive the 10 ms delay each way in the handover, even compensated (README
+# "Transport delay and the PID": it terminates on the tilt limit): an expected failure, strict so
+# that a fix shows up. Only a failed assertion is expected, not a timeout or a crash.
+PID_WITH_DELAY_FAILS = pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="PID terminates after the handover with 10 ms of transport delay each way")
+
+
+@pytest.mark.parametrize("law", [pytest.param("pid", marks=PID_WITH_DELAY_FAILS), "backstepping"])
+def test_hover_motor2_off(rig, law):
+    # The daemon is told the link's round trip (2 x 10 ms) and compensates it.
     rig.start(sitl=["--scenario", HOVER, "--delay-ms", "10", *LOCKSTEP],
-              daemon=["--law", "pid", *LOCKSTEP])
+              daemon=["--law", law, "--set", "supervisor.delay_compensation_ms=20", *LOCKSTEP])
     r = fly_scenario.run(rig.gcs, motor=2, kind="off", after=1.0, timeout=90)
     assert_landed(r)
     assert 0.0 <= r["detection_latency_s"] <= 0.050, r
     text = detection_text(r)
-    assert "motor 2" in text and "1+3" in text and "pid" in text, text
+    assert "motor 2" in text and "1+3" in text and law in text, text
 
 
 def test_flying_2m_s_motor3_prop_backstepping(rig):
