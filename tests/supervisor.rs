@@ -235,12 +235,14 @@ fn delayed_landing(law: &str, delay_periods: usize, compensate: bool) -> Flight 
 }
 
 #[test]
-fn backstepping_flies_a_60_ms_round_trip_with_compensation() {
+fn both_laws_fly_a_60_ms_round_trip_with_compensation() {
     // 6 control periods of round trip: lost without the predictor, landed with it.
-    let f = delayed_landing("backstepping", 6, false);
-    assert_ne!(f.sup.mode(), Mode::Landed);
-    let f = delayed_landing("backstepping", 6, true);
-    assert_landed(&f, 100.0);
+    for law in ["pid", "backstepping"] {
+        let f = delayed_landing(law, 6, false);
+        assert_ne!(f.sup.mode(), Mode::Landed, "{law} without compensation");
+        let f = delayed_landing(law, 6, true);
+        assert_landed(&f, 100.0);
+    }
 }
 
 #[test]

@@ -67,15 +67,7 @@ def detection_text(r):
     return texts[0]
 
 
-# The PID does not survive the 10 ms delay each way in the handover, even compensated (README
-# "Transport delay and the PID": it terminates on the tilt limit): an expected failure, strict so
-# that a fix shows up. Only a failed assertion is expected, not a timeout or a crash.
-PID_WITH_DELAY_FAILS = pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="PID terminates after the handover with 10 ms of transport delay each way")
-
-
-@pytest.mark.parametrize("law", [pytest.param("pid", marks=PID_WITH_DELAY_FAILS), "backstepping"])
+@pytest.mark.parametrize("law", ["pid", "backstepping"])
 def test_hover_motor2_off(rig, law):
     # The daemon is told the link's round trip (2 x 10 ms) and compensates it.
     rig.start(sitl=["--scenario", HOVER, "--delay-ms", "10", *LOCKSTEP],
