@@ -2,6 +2,7 @@
 //! birotor flight, landing. Plant at 1 kHz, supervisor and ESC telemetry at 100 Hz.
 use birotor::app::daemon_config::DaemonConfig;
 use birotor::flight::detector::{EscFlags, EscSample};
+use birotor::flight::law::LawKind;
 use birotor::flight::plant::{MotorHealth, Plant};
 use birotor::flight::state::State;
 use birotor::flight::supervisor::{Event, Mode, Supervisor};
@@ -157,6 +158,24 @@ fn propeller_lost_at_speed_is_detected_and_landed() {
     f.fail(3, MotorHealth::PropLost);
     f.run_until(60.0);
     assert_landed(&f, 150.0);
+}
+
+#[test]
+fn the_pid_takes_over_once_the_spin_has_built_up() {
+    // Configured for the PID, the handover is flown by backstepping until 6.5 rad/s of spin.
+    let cfg = config(&["supervisor.law=\"pid\""]);
+    let mut f = Flight::new(&cfg, hover_start(4.0, Vector3::zeros()));
+    f.run_until(5.0);
+    f.fail(2, MotorHealth::Off);
+    f.run_until(5.1);
+    assert_eq!(f.sup.flying_law(), Some(LawKind::Backstepping));
+    assert!(f.plant.state().body_rates.z < 6.5);
+    f.run_until(60.0);
+    assert!(f
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::Engaged(LawKind::Pid))));
+    assert_landed(&f, 50.0);
 }
 
 #[test]

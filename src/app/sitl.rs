@@ -2,8 +2,8 @@
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
 use super::wire::{shutdown_signal, Wire};
 use crate::link::convert::{
-    actuators_from_speeds, attitude_from_state, esc_info_message, esc_status_message,
-    local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
+    attitude_from_state, esc_info_message, esc_status_message, local_position_ned_from_state,
+    odometry_from_state, speeds_from_actuators,
 };
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
@@ -541,16 +541,4 @@ impl Sitl {
 /// A command for system 1 component 1 (0 = broadcast).
 fn addressed(c: &COMMAND_LONG_DATA) -> bool {
     matches!(c.target_system, 0 | 1) && matches!(c.target_component, 0 | 1)
-}
-
-/// Build HIL_ACTUATOR_CONTROLS the way a controller would (tests and benches).
-pub fn actuator_message(
-    t_us: u64,
-    speeds: &[f64; 4],
-    omega_max: f64,
-    lockstep: bool,
-) -> MavMessage {
-    MavMessage::HIL_ACTUATOR_CONTROLS(actuators_from_speeds(
-        t_us, speeds, omega_max, true, lockstep,
-    ))
 }

@@ -116,19 +116,12 @@ pub struct SupervisorConfig {
     /// reaches this the handover is flown by backstepping, then the PID takes over. 0 = never.
     #[serde(default)]
     pub pid_engage_spin_rad_s: f64,
-    /// ... and the tilt is below this (the PID's region of attraction is small).
-    #[serde(default = "default_engage_tilt")]
-    pub pid_engage_max_tilt_deg: f64,
     /// Known round-trip transport delay (state out, command back) to compensate by predicting
     /// the state forward with the vehicle model; rounded to control periods. 0 = none.
     #[serde(default)]
     pub delay_compensation_ms: f64,
     #[serde(default)]
     pub start: Option<ExplicitStart>,
-}
-
-fn default_engage_tilt() -> f64 {
-    90.0
 }
 
 impl Validate for SupervisorConfig {
@@ -298,10 +291,6 @@ impl Supervisor {
     pub fn pair(&self) -> Option<Pair> {
         self.pair
     }
-    pub fn law_kind(&self) -> LawKind {
-        self.cfg.law
-    }
-
     /// The law flying now (the hand-over law until the configured one engages).
     pub fn flying_law(&self) -> Option<LawKind> {
         self.law.as_ref().map(Law::kind)
@@ -314,12 +303,6 @@ impl Supervisor {
     }
     pub fn last_command(&self) -> &Command {
         &self.last
-    }
-    pub fn plan(&self) -> Option<&Trajectory> {
-        self.plan.as_ref().map(|(_, t)| t)
-    }
-    pub fn detector(&self) -> &Detector {
-        &self.detector
     }
 
     /// A new position target for nominal flight (NED), keeping the current yaw target.
@@ -594,10 +577,7 @@ impl Supervisor {
                 saturated: false,
             };
         }
-        if self.handover
-            && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s
-            && state.tilt() <= self.cfg.pid_engage_max_tilt_deg.to_radians()
-        {
+        if self.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
             if let Some(pair) = self.pair {
                 self.handover = false;
                 let mut pid =

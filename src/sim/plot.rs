@@ -246,6 +246,38 @@ fn titled<'a>(
     Ok(root.titled(title, (FONT, 26))?)
 }
 
+/// One panel against time with the figures' shared mesh; only the bottom one labels t.
+fn time_panel<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    t_range: &Range<f64>,
+    y_range: &Range<f64>,
+    y_desc: &str,
+    last: bool,
+) -> Result<ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>> {
+    let mut chart = ChartBuilder::on(area)
+        .margin(8)
+        .margin_right(30)
+        .x_label_area_size(if last { 55 } else { 30 })
+        .y_label_area_size(95)
+        .build_cartesian_2d(t_range.clone(), y_range.clone())?;
+    let mut mesh = chart.configure_mesh();
+    mesh.y_desc(y_desc)
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 20))
+        .bold_line_style(BLACK.mix(0.15))
+        .light_line_style(BLACK.mix(0.04))
+        .max_light_lines(4)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .x_labels(12)
+        .y_labels(8);
+    if last {
+        mesh.x_desc("t [s]");
+    }
+    mesh.draw()?;
+    Ok(chart)
+}
+
 fn draw_errors(path: &Path, runs: &[RunSeries]) -> Result<()> {
     let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
     let body = titled(&root, "Position error  e = desired − position")?;
@@ -267,28 +299,8 @@ fn draw_errors(path: &Path, runs: &[RunSeries]) -> Result<()> {
         }
         let e_range = e_span.padded();
 
-        let mut chart = ChartBuilder::on(area)
-            .margin(8)
-            .margin_right(30)
-            .x_label_area_size(if last { 55 } else { 30 })
-            .y_label_area_size(95)
-            .build_cartesian_2d(t_range.clone(), e_range.clone())?;
         let y_desc = format!("e_{} [m]", ["x", "y", "z"][axis]);
-        let mut mesh = chart.configure_mesh();
-        mesh.y_desc(y_desc)
-            .label_style((FONT, 16))
-            .axis_desc_style((FONT, 20))
-            .bold_line_style(BLACK.mix(0.15))
-            .light_line_style(BLACK.mix(0.04))
-            .max_light_lines(4)
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .x_labels(12)
-            .y_labels(8);
-        if last {
-            mesh.x_desc("t [s]");
-        }
-        mesh.draw()?;
+        let mut chart = time_panel(area, &t_range, &e_range, &y_desc, last)?;
 
         if e_range.start < 0.0 && e_range.end > 0.0 {
             chart.draw_series(LineSeries::new(
@@ -448,27 +460,7 @@ fn draw_motors(path: &Path, runs: &[RunSeries]) -> Result<()> {
     let panels = body.split_evenly((runs.len(), 1));
     for (i, (run, area)) in runs.iter().zip(panels.iter()).enumerate() {
         let last = i + 1 == runs.len();
-        let mut chart = ChartBuilder::on(area)
-            .margin(8)
-            .margin_right(30)
-            .x_label_area_size(if last { 55 } else { 30 })
-            .y_label_area_size(95)
-            .build_cartesian_2d(t_range.clone(), w_range.clone())?;
-        let mut mesh = chart.configure_mesh();
-        mesh.y_desc("ω [rad/s]")
-            .label_style((FONT, 16))
-            .axis_desc_style((FONT, 20))
-            .bold_line_style(BLACK.mix(0.15))
-            .light_line_style(BLACK.mix(0.04))
-            .max_light_lines(4)
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .x_labels(12)
-            .y_labels(8);
-        if last {
-            mesh.x_desc("t [s]");
-        }
-        mesh.draw()?;
+        let mut chart = time_panel(area, &t_range, &w_range, "ω [rad/s]", last)?;
 
         let n = speed_len(run);
         for m in (0..4).filter(|&m| run.active[m]) {
