@@ -1,5 +1,6 @@
 //! The daemon's configuration file (`config/daemon.toml`).
 use crate::config::{positive, ConfigError, KeyError, Validate};
+use crate::flight::clock::ClockConfig;
 use crate::flight::detector::DetectorConfig;
 use crate::flight::law::LawsConfig;
 use crate::flight::quad::QuadGains;
@@ -14,6 +15,12 @@ pub struct DaemonConfig {
     pub link: Links,
     pub identity: Identity,
     pub rates: DaemonRates,
+    /// Which vehicle stamps to trust (flight::clock).
+    pub clock: ClockConfig,
+    /// Who may command the daemon from the ground-station link.
+    pub gcs: GcsAuthority,
+    /// Where nominal-flight set-points may lead.
+    pub geofence: Geofence,
     pub vehicle: Vehicle,
     pub laws: LawsConfig,
     pub quad: QuadGains,
@@ -26,6 +33,48 @@ pub struct DaemonConfig {
 pub struct Links {
     pub vehicle: String,
     pub gcs: String,
+    /// The vehicle link locks to the first address that sends valid state; another address is
+    /// taken only after the locked one has been silent this long (s, wall time).
+    pub vehicle_release_s: f64,
+}
+
+/// The MAVLink system ids whose commands and set-points are obeyed: a list, or "any".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Systems {
+    Any(AnyWord),
+    Ids(Vec<u8>),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AnyWord {
+    #[serde(rename = "any")]
+    Any,
+}
+
+impl Systems {
+    pub fn allows(&self, system: u32) -> bool {
+        match self {
+            Systems::Any(_) => true,
+            Systems::Ids(ids) => ids.iter().any(|&i| u32::from(i) == system),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GcsAuthority {
+    pub systems: Systems,
+}
+
+/// Nominal set-points must stay inside this fence around the first position seen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geofence {
+    pub radius_m: f64,
+    /// Above `supervisor.ground_z_m`.
+    pub min_altitude_m: f64,
+    pub max_altitude_m: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -54,6 +103,32 @@ impl Validate for DaemonConfig {
         positive("rates.actuator_status_hz", self.rates.actuator_status_hz)?;
         positive("rates.heartbeat_hz", self.rates.heartbeat_hz)?;
         positive("rates.counters_hz", self.rates.counters_hz)?;
+        self.clock.validate().map_err(|e| e.within("clock"))?;
+        let stale = &self.supervisor.stale;
+        if !(self.link.vehicle_release_s.is_finite()
+            && self.link.vehicle_release_s >= stale.report_after_s
+            && self.link.vehicle_release_s <= stale.descend_after_s)
+        {
+            return Err(KeyError::new(
+                "link.vehicle_release_s",
+                "must lie between supervisor.stale.report_after_s and descend_after_s",
+            ));
+        }
+        if matches!(&self.gcs.systems, Systems::Ids(ids) if ids.is_empty()) {
+            return Err(KeyError::new(
+                "gcs.systems",
+                "must list at least one system id, or be \"any\"",
+            ));
+        }
+        let f = &self.geofence;
+        positive("geofence.radius_m", f.radius_m)?;
+        crate::config::non_negative("geofence.min_altitude_m", f.min_altitude_m)?;
+        if !(f.max_altitude_m.is_finite() && f.max_altitude_m > f.min_altitude_m) {
+            return Err(KeyError::new(
+                "geofence.max_altitude_m",
+                "must be finite and above geofence.min_altitude_m",
+            ));
+        }
         self.vehicle.validate().map_err(|e| e.within("vehicle"))?;
         self.laws.validate().map_err(|e| e.within("laws"))?;
         self.quad.validate().map_err(|e| e.within("quad"))?;

@@ -1,6 +1,6 @@
 //! `birotor sitl`: the simulated vehicle (system 1, component 1) on MAVLink over UDP. The
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
-use super::wire::{shutdown_signal, Wire};
+use super::wire::{shutdown_signal, LinkId, Wire};
 use crate::link::convert::{
     attitude_from_state, esc_info_message, esc_status_message, local_position_ned_from_state,
     odometry_from_state, speeds_from_actuators,
@@ -77,6 +77,8 @@ pub struct SitlReport {
     pub decode_errors: u64,
     /// Largest tilt from the first failure on.
     pub max_tilt_after_failure_deg: f64,
+    /// Vehicle time the actuator-timeout failsafe began.
+    pub failsafe: Option<u64>,
 }
 
 pub fn main(a: SitlArgs) -> anyhow::Result<()> {
@@ -137,6 +139,11 @@ struct Sitl {
     next_gcs_esc_us: u64,
     next_esc_info_us: u64,
     bad_actuators: u64,
+    /// Actuator frames from an address other than the controller's (udpout target).
+    foreign_actuators: u64,
+    /// Vehicle time of the last actuator command, once there has been one (the failsafe is
+    /// armed from then on), and the wall time of its arrival (lockstep waits on the wall).
+    last_command: Option<(u64, Instant)>,
     report: SitlReport,
 }
 
@@ -168,6 +175,8 @@ pub async fn run(
         next_gcs_esc_us: 0,
         next_esc_info_us: 0,
         bad_actuators: 0,
+        foreign_actuators: 0,
+        last_command: None,
         report: SitlReport::default(),
     };
     let mut tick = interval(period.div_f64(s.opts.speed));
@@ -194,9 +203,17 @@ pub async fn run(
         tokio::select! {
             _ = &mut stop => break,
             r = s.link.recv(&mut buf) => match r {
-                Ok((n, _)) => {
-                    s.wire.receive(&buf[..n], &mut s.decode, &mut msgs);
+                Ok((n, from)) => {
+                    s.wire.receive(LinkId::Vehicle, &buf[..n], &mut s.decode, &mut msgs);
+                    let foreign = s.link.target().is_some_and(|t| t != from);
                     for (h, m) in msgs.drain(..) {
+                        if foreign && matches!(m, MavMessage::HIL_ACTUATOR_CONTROLS(_)) {
+                            s.foreign_actuators += 1;
+                            if s.foreign_actuators <= 3 || s.foreign_actuators.is_power_of_two() {
+                                tracing::warn!("actuators from {from} ignored: not the controller ({} so far)", s.foreign_actuators);
+                            }
+                            continue;
+                        }
                         s.on_message(&h, &m, false).await;
                     }
                 }
@@ -204,7 +221,7 @@ pub async fn run(
             },
             r = recv_opt(s.gcs.as_ref(), &mut gbuf) => match r {
                 Ok((n, _)) => {
-                    s.wire.receive(&gbuf[..n], &mut s.decode, &mut msgs);
+                    s.wire.receive(LinkId::Gcs, &gbuf[..n], &mut s.decode, &mut msgs);
                     for (h, m) in msgs.drain(..) {
                         s.on_message(&h, &m, true).await;
                     }
@@ -212,17 +229,19 @@ pub async fn run(
                 Err(e) => tracing::debug!("gcs recv: {e}"),
             },
             _ = tick.tick() => {
-                if !s.opts.lockstep || s.veh.signal_cut {
+                if !s.opts.lockstep || s.veh.signal_cut || s.veh.in_failsafe() {
                     s.release_commands();
-                    let cmd = s.held;
+                    s.check_failsafe().await;
+                    let cmd = if s.veh.in_failsafe() { s.veh.failsafe_command() } else { s.held };
                     s.advance(&cmd).await;
-                    if !s.opts.lockstep {
+                    if !s.opts.lockstep || s.veh.in_failsafe() {
                         s.send_state().await;
                     }
                 }
             }
             _ = resend.tick() => {
                 if s.opts.lockstep && s.awaiting.is_some() && s.last_state_sent.elapsed() >= Duration::from_millis(50) {
+                    s.check_failsafe().await;
                     s.send_state().await;
                 }
             }
@@ -270,6 +289,20 @@ impl Sitl {
                     self.bad_actuators += u64::from(cmd.clamped + cmd.nan);
                     tracing::warn!("actuators: {} clamped, {} NaN", cmd.clamped, cmd.nan);
                 }
+                self.last_command = Some((self.veh.time_us(), Instant::now()));
+                if self.veh.in_failsafe() && !self.veh.failsafe_disarmed() {
+                    self.veh.end_failsafe();
+                    self.gcs_status(MavSeverity::MAV_SEVERITY_NOTICE, "actuators back")
+                        .await;
+                    self.held = cmd.speeds;
+                    if self.opts.lockstep {
+                        self.send_state().await; // the protocol starts again from here
+                    }
+                    return;
+                }
+                if self.veh.in_failsafe() {
+                    return; // disarmed by the failsafe: stays off
+                }
                 if self.opts.lockstep {
                     if self.awaiting == Some(cmd.time_usec) {
                         self.awaiting = None;
@@ -288,6 +321,37 @@ impl Sitl {
             MavMessage::COMMAND_LONG(c) if addressed(c) => self.command(c, from_gcs).await,
             _ => {}
         }
+    }
+
+    /// Starts the actuator-timeout failsafe when the controller has been silent too long:
+    /// vehicle time in real time, wall time while lockstep waits for an answer.
+    async fn check_failsafe(&mut self) {
+        let Some((t_us, at)) = self.last_command else {
+            return; // never commanded: not armed
+        };
+        if self.veh.in_failsafe() {
+            return;
+        }
+        let timeout = self.veh.failsafe_config().actuator_timeout_s;
+        let silent = if self.opts.lockstep {
+            at.elapsed().as_secs_f64()
+        } else {
+            self.veh.time_us().saturating_sub(t_us) as f64 * 1e-6
+        };
+        if silent < timeout {
+            return;
+        }
+        let action = match self.veh.failsafe_config().action {
+            crate::sim::vehicle::FailsafeAction::Off => "motors off",
+            crate::sim::vehicle::FailsafeAction::Land => "land",
+        };
+        self.awaiting = None;
+        self.held = self.veh.failsafe_command();
+        self.report.failsafe = Some(self.veh.time_us());
+        let text = format!("actuator timeout {silent:.1} s: failsafe {action}");
+        tracing::warn!("{text}");
+        self.gcs_status(MavSeverity::MAV_SEVERITY_CRITICAL, &text)
+            .await;
     }
 
     /// The command to apply now in lockstep: the newest answer at least the round-trip delay old.
@@ -448,10 +512,15 @@ impl Sitl {
         self.wire.send(&self.link, &hb).await;
         if let Some(g) = self.gcs.as_ref() {
             self.wire.send(g, &hb).await;
+            let t = self.veh.time_us();
             if self.bad_actuators > 0 {
-                let t = self.veh.time_us();
                 self.wire
                     .named_int(g, t, "act_bad", self.bad_actuators)
+                    .await;
+            }
+            if self.foreign_actuators > 0 {
+                self.wire
+                    .named_int(g, t, "act_other", self.foreign_actuators)
                     .await;
             }
         }

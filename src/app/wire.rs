@@ -1,8 +1,6 @@
 //! What both programs do at the MAVLink edge: frame and send a message on a link, decode what
 //! arrives, log every frame to the tlog with wall-clock UNIX µs stamps.
-use crate::link::dialect::{
-    MavSeverity, NAMED_VALUE_FLOAT_DATA, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA,
-};
+use crate::link::dialect::MavSeverity;
 use crate::link::{decode, DecodeCounters, Framer, MavHeader, MavMessage, Tlog, UdpLink};
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -12,6 +10,24 @@ pub fn unix_us() -> u64 {
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)
         .unwrap_or(0)
+}
+
+/// Which of a program's links a datagram came on or goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LinkId {
+    /// The vehicle link (the daemon's state in, actuators out; the SITL's controller link).
+    Vehicle,
+    /// The ground-station link.
+    Gcs,
+}
+
+impl LinkId {
+    pub fn name(self) -> &'static str {
+        match self {
+            LinkId::Vehicle => "vehicle",
+            LinkId::Gcs => "gcs",
+        }
+    }
 }
 
 /// A program's MAVLink identity, its tlog and a reusable frame buffer.
@@ -32,50 +48,50 @@ impl Wire {
 
     /// Frame `msg` and send it on `link`; a send error is logged, never fatal.
     pub async fn send(&mut self, link: &UdpLink, msg: &MavMessage) {
+        self.frame(msg);
+        if let Err(e) = link.send(&self.out).await {
+            tracing::debug!("send on {}: {e}", link.endpoint());
+        }
+    }
+
+    /// Frame `msg` and send it to one address on `link`.
+    pub async fn send_to(&mut self, link: &UdpLink, to: std::net::SocketAddr, msg: &MavMessage) {
+        self.frame(msg);
+        if let Err(e) = link.send_to(&self.out, to).await {
+            tracing::debug!("send to {to} on {}: {e}", link.endpoint());
+        }
+    }
+
+    fn frame(&mut self, msg: &MavMessage) {
         self.framer.encode(msg, &mut self.out);
         if let Some(t) = self.tlog.as_mut() {
             if let Err(e) = t.record(unix_us(), &self.out) {
                 tracing::warn!("tlog: {e}");
             }
         }
-        if let Err(e) = link.send(&self.out).await {
-            tracing::debug!("send on {}: {e}", link.endpoint());
-        }
     }
 
     pub async fn status(&mut self, link: &UdpLink, severity: MavSeverity, text: &str) {
         tracing::info!("status: {text}");
-        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-            severity,
-            text: truncate(text, 50).into(),
-            id: 0,
-            chunk_seq: 0,
-        });
-        self.send(link, &msg).await;
+        self.send(link, &crate::link::gcs::status_text(severity, text))
+            .await;
     }
 
     pub async fn named_float(&mut self, link: &UdpLink, time_us: u64, name: &str, value: f64) {
-        let msg = MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
-            time_boot_ms: crate::link::convert::boot_ms(time_us),
-            value: value as f32,
-            name: truncate(name, 10).into(),
-        });
-        self.send(link, &msg).await;
+        self.send(link, &crate::link::gcs::named_float(time_us, name, value))
+            .await;
     }
 
     pub async fn named_int(&mut self, link: &UdpLink, time_us: u64, name: &str, value: u64) {
-        let msg = MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA {
-            time_boot_ms: crate::link::convert::boot_ms(time_us),
-            value: value.min(i32::MAX as u64) as i32,
-            name: truncate(name, 10).into(),
-        });
-        self.send(link, &msg).await;
+        self.send(link, &crate::link::gcs::named_int(time_us, name, value))
+            .await;
     }
 
     /// Decode one datagram into `out` (cleared first; its capacity is reused), logging each good
     /// frame; what does not decode is counted in `counters`.
     pub fn receive(
         &mut self,
+        _link: LinkId,
         datagram: &[u8],
         counters: &mut DecodeCounters,
         out: &mut Vec<(MavHeader, MavMessage)>,
@@ -107,14 +123,6 @@ impl Wire {
             }
         }
     }
-}
-
-fn truncate(s: &str, n: usize) -> &str {
-    let mut end = s.len().min(n);
-    while !s.is_char_boundary(end) {
-        end -= 1;
-    }
-    &s[..end]
 }
 
 /// Resolves on SIGINT or SIGTERM.

@@ -1,6 +1,7 @@
 //! The deterministic flight core: no I/O, no clocks, no globals.
 pub mod affine;
 pub mod backstepping;
+pub mod clock;
 pub mod detector;
 pub mod filter;
 pub mod law;

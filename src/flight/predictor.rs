@@ -48,6 +48,17 @@ impl Predictor {
         *self.model.state()
     }
 
+    /// `from` flown `dt` on under `command` (a lost state's stand-in).
+    pub fn propagate(&mut self, from: &State, command: &[f64; 4], dt: f64) -> State {
+        self.model.set_state(*from);
+        let n = ((dt / self.dt).round() as usize).clamp(1, 100 * self.steps_per_period);
+        let h = dt / n as f64;
+        for _ in 0..n {
+            self.model.step(command, h);
+        }
+        *self.model.state()
+    }
+
     /// The command the motors are executing now: the oldest still in flight (None without delay).
     pub fn in_effect(&self) -> Option<&[f64; 4]> {
         self.history.get(self.next)

@@ -246,6 +246,8 @@ pub struct Supervisor {
     detections: [Option<Detection>; 4],
     reference: Option<Vector3<f64>>,
     predictor: Predictor,
+    /// The state the last step flew (measured, or coasted from one), before delay prediction.
+    flown: Option<State>,
 }
 
 impl Supervisor {
@@ -281,6 +283,7 @@ impl Supervisor {
                 period_s,
                 1000.0,
             ),
+            flown: None,
             cfg,
         }
     }
@@ -297,6 +300,9 @@ impl Supervisor {
     }
     pub fn telemetry(&self) -> Telemetry {
         self.telemetry
+    }
+    pub fn detector_counters(&self) -> super::detector::DetectorCounters {
+        self.detector.status().counters
     }
     pub fn detections(&self) -> &[Option<Detection>; 4] {
         &self.detections
@@ -435,12 +441,41 @@ impl Supervisor {
     pub fn step(&mut self, time_us: u64, state: &State) -> (Command, Events) {
         let mut ev = Events::default();
         if self.last_time_us.is_some_and(|t| time_us <= t) && self.mode != Mode::Waiting {
-            // Not newer than the last: answer the same again (a re-sent state in lockstep).
+            // Not newer than the last step: a re-sent state in lockstep, or a late one whose
+            // period was already flown on a prediction. Answer the same again; a late
+            // measurement still becomes the base of the next prediction.
+            if self.last_time_us == Some(time_us) {
+                self.flown = Some(*state);
+            }
             return (self.last, ev);
         }
+        self.fly(time_us, state, Some(state), &mut ev);
+        (self.last, ev)
+    }
+
+    /// A control step without a measurement (the state for this period was lost): fly the
+    /// state predicted one period on from the last one flown, under the command in effect.
+    /// Safety checks and touchdown are judged only on measured states, so missing data is
+    /// never taken for a tumble. None when there is nothing to fly on.
+    pub fn coast(&mut self, time_us: u64) -> Option<(Command, Events)> {
+        if !matches!(self.mode, Mode::Nominal | Mode::Emergency) {
+            return None;
+        }
+        let last = self.last_time_us.filter(|&t| time_us > t)?;
+        let from = self.flown?;
+        let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        let dt = (time_us - last) as f64 * 1e-6;
+        let state = self.predictor.propagate(&from, &cmd, dt);
+        let mut ev = Events::default();
+        self.fly(time_us, &state, None, &mut ev);
+        Some((self.last, ev))
+    }
+
+    fn fly(&mut self, time_us: u64, state: &State, measured: Option<&State>, ev: &mut Events) {
         self.last_time_us = Some(time_us);
+        self.flown = Some(*state);
         if let Some(d) = self.detector.tick(time_us) {
-            self.on_failure(d, &mut ev);
+            self.on_failure(d, ev);
         }
         let t = self.detector.telemetry();
         if t != self.telemetry {
@@ -448,17 +483,16 @@ impl Supervisor {
             ev.push(Event::Telemetry(t));
         }
         if self.mode == Mode::Waiting {
-            self.start(time_us, state, &mut ev);
+            self.start(time_us, state, ev);
         }
         // The laws fly the state predicted for when this command acts; safety checks and
         // touchdown use the measured one.
-        let measured = *state;
         let predicted = self.predictor.predict(state);
         let state = &predicted;
         let cmd = match self.mode {
             Mode::Waiting => Command::default(),
             Mode::Nominal => self.nominal(state),
-            Mode::Emergency => self.emergency(time_us, state, &measured, &mut ev),
+            Mode::Emergency => self.emergency(time_us, state, measured, ev),
             Mode::Landed | Mode::Terminated => Command {
                 speeds: [0.0; 4],
                 armed: false,
@@ -468,7 +502,6 @@ impl Supervisor {
         };
         self.predictor.record(&cmd.speeds);
         self.last = cmd;
-        (cmd, ev)
     }
 
     fn start(&mut self, time_us: u64, state: &State, ev: &mut Events) {
@@ -530,10 +563,10 @@ impl Supervisor {
         &mut self,
         time_us: u64,
         state: &State,
-        measured: &State,
+        measured: Option<&State>,
         ev: &mut Events,
     ) -> Command {
-        if measured.tilt() > self.cfg.terminate_tilt_deg.to_radians() {
+        if measured.is_some_and(|m| m.tilt() > self.cfg.terminate_tilt_deg.to_radians()) {
             self.terminate(Termination::Tilt, ev);
             return self.last;
         }
@@ -566,7 +599,7 @@ impl Supervisor {
         let t = time_us.saturating_sub(t0) as f64 * 1e-6 + lead;
         let r: Reference = traj.reference(t);
         let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
-        if descending && self.touched_down(time_us, measured) {
+        if descending && measured.is_some_and(|m| self.touched_down(time_us, m)) {
             ev.push(Event::Touchdown);
             self.law = None;
             self.set_mode(Mode::Landed, ev);

@@ -11,6 +11,7 @@
 pub mod codec;
 pub mod convert;
 pub mod endpoint;
+pub mod gcs;
 pub mod tlog;
 pub mod udp;
 

@@ -103,12 +103,7 @@ impl UdpLink {
         let (socket, target) = match endpoint {
             Endpoint::UdpIn { .. } => (UdpSocket::bind(addr).await?, None),
             Endpoint::UdpOut { .. } => {
-                let any: IpAddr = if addr.is_ipv4() {
-                    Ipv4Addr::UNSPECIFIED.into()
-                } else {
-                    Ipv6Addr::UNSPECIFIED.into()
-                };
-                let socket = UdpSocket::bind((any, 0)).await?;
+                let socket = UdpSocket::bind((local_interface(addr), 0)).await?;
                 // Lets `udpout:192.168.1.255:14550` work; harmless otherwise.
                 socket.set_broadcast(true)?;
                 (socket, Some(addr))
@@ -250,6 +245,27 @@ async fn resolve(endpoint: &Endpoint) -> io::Result<SocketAddr> {
     })
 }
 
+/// The address of the interface that reaches `target`, so that a `udpout` link listens there
+/// only (loopback for loopback), not on every interface. Broadcast targets, or a target no route
+/// reaches, fall back to every interface.
+fn local_interface(target: SocketAddr) -> IpAddr {
+    let any: IpAddr = if target.is_ipv4() {
+        Ipv4Addr::UNSPECIFIED.into()
+    } else {
+        Ipv6Addr::UNSPECIFIED.into()
+    };
+    if target.ip().is_loopback() {
+        return target.ip();
+    }
+    // A UDP connect sends nothing: it only asks the routing table which interface it would use.
+    let routed = std::net::UdpSocket::bind((any, 0))
+        .and_then(|s| s.connect(target).and_then(|()| s.local_addr()));
+    match routed {
+        Ok(a) if !a.ip().is_unspecified() => a.ip(),
+        _ => any,
+    }
+}
+
 fn is_transient(e: &io::Error) -> bool {
     matches!(
         e.kind(),
@@ -300,6 +316,18 @@ mod tests {
         is_send(link.send(b""));
         is_send(link.recv(buf));
         is_send(UdpLink::open(link.endpoint()));
+    }
+
+    #[tokio::test]
+    async fn udpout_listens_on_the_interface_it_sends_to() {
+        let link = UdpLink::open(&"udpout:127.0.0.1:9".parse().unwrap())
+            .await
+            .unwrap();
+        assert_eq!(
+            link.local_addr().unwrap().ip(),
+            IpAddr::from([127, 0, 0, 1])
+        );
+        assert!(local_interface(addr(9)).is_loopback());
     }
 
     #[tokio::test]

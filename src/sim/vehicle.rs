@@ -3,6 +3,7 @@
 use super::scenario::{Initial, Rates};
 use crate::config::{non_negative, ConfigError, KeyError, Validate};
 use crate::flight::plant::{MotorHealth, Plant};
+use crate::flight::quad::{QuadController, QuadGains, QuadTarget};
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
 use serde::{Deserialize, Serialize};
@@ -25,7 +26,32 @@ pub struct SitlScenario {
     pub failed_motors: Vec<u8>,
     #[serde(default)]
     pub failures: Vec<ScheduledFailure>,
+    /// What the vehicle does on its own when the controller's commands stop.
+    pub failsafe: Failsafe,
     pub vehicle: Vehicle,
+}
+
+/// The actuator-timeout failsafe of a real autopilot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Failsafe {
+    /// No actuator command for this long (vehicle time; wall time while lockstep waits).
+    pub actuator_timeout_s: f64,
+    pub action: FailsafeAction,
+    /// `land`: straight down at this speed at the position where it began...
+    pub descent_speed_m_s: f64,
+    /// ...flown by this quadrotor controller; motors off on the ground or past the tilt limit.
+    pub max_tilt_deg: f64,
+    pub quad: QuadGains,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailsafeAction {
+    /// All motors off at once.
+    Off,
+    /// Descend and land as a quadrotor (as PX4's and ArduPilot's failsafes do).
+    Land,
 }
 
 fn yes() -> bool {
@@ -103,6 +129,17 @@ impl Validate for SitlScenario {
                 ));
             }
         }
+        let f = &self.failsafe;
+        crate::config::positive("failsafe.actuator_timeout_s", f.actuator_timeout_s)?;
+        if f.actuator_timeout_s > 60.0 {
+            return Err(KeyError::new(
+                "failsafe.actuator_timeout_s",
+                "must be at most 60 s",
+            ));
+        }
+        crate::config::positive("failsafe.descent_speed_m_s", f.descent_speed_m_s)?;
+        crate::config::positive("failsafe.max_tilt_deg", f.max_tilt_deg)?;
+        f.quad.validate().map_err(|e| e.within("failsafe.quad"))?;
         self.vehicle.validate().map_err(|e| e.within("vehicle"))
     }
 }
@@ -172,6 +209,11 @@ pub struct SimVehicle {
     was_on_ground: bool,
     /// ESC_INFO must go out now (a flag changed).
     pub flags_changed: bool,
+    failsafe: Failsafe,
+    /// The failsafe's own controller and where it lands, once it has begun.
+    landing: Option<(QuadController, QuadTarget)>,
+    /// The failsafe gave up (on the ground, or tilted past its limit): motors off.
+    disarmed: bool,
 }
 
 impl SimVehicle {
@@ -194,7 +236,55 @@ impl SimVehicle {
             signal_cut: false,
             was_on_ground,
             flags_changed: true,
+            failsafe: s.failsafe.clone(),
+            landing: None,
+            disarmed: false,
         }
+    }
+
+    pub fn failsafe_config(&self) -> &Failsafe {
+        &self.failsafe
+    }
+
+    /// Whether the failsafe is flying the vehicle.
+    pub fn in_failsafe(&self) -> bool {
+        self.landing.is_some() || self.disarmed
+    }
+
+    /// The command the failsafe applies this period (call once per period while it is active).
+    pub fn failsafe_command(&mut self) -> [f64; 4] {
+        let state = *self.plant.state();
+        let too_tilted = state.tilt() > self.failsafe.max_tilt_deg.to_radians();
+        if self.failsafe.action == FailsafeAction::Off
+            || self.disarmed
+            || too_tilted
+            || (self.landing.is_some() && self.plant.on_ground())
+        {
+            self.disarmed = true;
+            self.landing = None;
+            return [0.0; 4];
+        }
+        let (quad, target) = self.landing.get_or_insert_with(|| {
+            let mut gains = self.failsafe.quad.clone();
+            gains.max_speed_m_s = self.failsafe.descent_speed_m_s;
+            let quad =
+                QuadController::new(&gains, self.plant.vehicle(), self.period_us as f64 * 1e-6);
+            // Straight down: 1 m below the ground, so it keeps descending until contact.
+            let mut position = state.position;
+            position.z = 1.0;
+            let yaw = state.euler().z;
+            (quad, QuadTarget { position, yaw })
+        });
+        quad.step(&state, target).speeds
+    }
+
+    /// The controller's commands are back: the failsafe ends (unless it has disarmed).
+    pub fn end_failsafe(&mut self) {
+        self.landing = None;
+    }
+
+    pub fn failsafe_disarmed(&self) -> bool {
+        self.disarmed
     }
 
     pub fn time_us(&self) -> u64 {

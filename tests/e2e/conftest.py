@@ -13,6 +13,7 @@ sys.path.insert(0, str(ROOT / "sitl"))
 
 import birotor_mav as bm  # noqa: E402
 import pytest  # noqa: E402
+from udp_proxy import Proxy  # noqa: E402
 
 BIROTOR = ROOT / os.environ.get("BIROTOR_BIN", "target/release/birotor")  # relative: to ROOT
 HOVER = "config/sitl-hover.toml"
@@ -66,6 +67,7 @@ class Rig:
         self.gcs_port = self.gcs.port
         self.vehicle_port = free_udp_port()
         self.programs = {}
+        self.proxy = None  # a Proxy on the vehicle link, between the sitl and the daemon
 
     def _start(self, name, args):
         self.programs[name] = Program(name, args, self.tmp_path / f"{name}.log")
@@ -75,17 +77,24 @@ class Rig:
         return self._start("daemon", ["daemon", "--vehicle", f"udpin:127.0.0.1:{self.vehicle_port}",
                                       "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", *args])
 
-    def start_sitl(self, *args):
-        return self._start("sitl", ["sitl", "--link", f"udpout:127.0.0.1:{self.vehicle_port}",
-                                    "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", *args])
+    def start_sitl(self, *args, name="sitl"):
+        port = self.proxy.port if self.proxy else self.vehicle_port
+        return self._start(name, ["sitl", "--link", f"udpout:127.0.0.1:{port}",
+                                  "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", *args])
 
-    def start(self, sitl=(), daemon=()):
+    def start(self, sitl=(), daemon=(), proxy=None):
+        """Starts the daemon, then the sitl; with `proxy` (a dict of Proxy arguments) the sitl
+        talks to the daemon through a Proxy, `rig.proxy`."""
         self.start_daemon(*daemon)
+        if proxy is not None:
+            self.proxy = Proxy(self.vehicle_port, **proxy).start()
         self.start_sitl(*sitl)
 
     def close(self):
         for program in self.programs.values():
             program.stop()
+        if self.proxy:
+            self.proxy.close()
         self.gcs.close()
 
 

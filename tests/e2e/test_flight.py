@@ -163,25 +163,32 @@ def nan_odometry(time_usec):
 
 
 def test_bad_input_is_counted_and_the_vehicle_keeps_flying(rig):
-    rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=LOCKSTEP)
+    # Bad input from the vehicle's own (locked) address goes through a proxy on the vehicle link;
+    # the same from another socket is dropped before it is even decoded.
+    rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=LOCKSTEP, proxy={})
     gcs = rig.gcs
     start_hovering(gcs)
     z_ref = gcs.position()[2]
     track0, texts0, modes0 = len(gcs.track), len(gcs.texts), len(gcs.modes)
 
-    vehicle_port = ("127.0.0.1", rig.vehicle_port)
+    garbage = random_garbage(random.Random(20261213), 20)
+    for datagram in garbage:
+        rig.proxy.inject(datagram)
+    rig.proxy.inject(b"")
+    rig.proxy.inject(nan_odometry(int(gcs.t * 1e6)))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        for datagram in random_garbage(random.Random(20261213), 20):
-            sock.sendto(datagram, vehicle_port)
-        sock.sendto(nan_odometry(int(gcs.t * 1e6)), vehicle_port)
-        assert gcs.inject_motor(7, "off") == DENIED
+        for datagram in garbage:
+            sock.sendto(datagram, ("127.0.0.1", rig.vehicle_port))
+    assert gcs.inject_motor(7, "off") == DENIED
 
-        def counted():
-            ints = gcs.ints
-            return (ints.get((bm.DAEMON, "rx_garbage"), 0) > 0
-                    and ints.get((bm.DAEMON, "st_nonfin"), 0) >= 1)
-        gcs.wait_for(counted, 20, "rx_garbage > 0 and st_nonfin >= 1 from the daemon")
-        gcs.wait_vehicle_time(gcs.t + 1.0, 20)
+    def counted():
+        ints = gcs.ints
+        return (ints.get((bm.DAEMON, "rx_garbage"), 0) >= 10
+                and ints.get((bm.DAEMON, "st_nonfin"), 0) == 1
+                and ints.get((bm.DAEMON, "dg_empty"), 0) == 1
+                and ints.get((bm.DAEMON, "dg_foreign"), 0) == len(garbage))
+    gcs.wait_for(counted, 20, "rx_garbage >= 10, st_nonfin, dg_empty 1, dg_foreign 20")
+    gcs.wait_vehicle_time(gcs.t + 1.0, 20)
 
     assert_stayed_nominal(gcs, texts0, modes0)
     assert (bm.DAEMON, "detect_s") not in gcs.floats

@@ -1,0 +1,932 @@
+//! The daemon's MAVLink face without sockets: what to do with each datagram and each timer tick,
+//! as messages to send. The shell (`daemon.rs`) owns the sockets and the timers and only moves
+//! bytes; this file decides who is trusted and what is obeyed, and hands accepted state to
+//! `flight::supervisor`. Every frame that arrives ends in exactly one counter (see [`Counters`]),
+//! so a fuzz test can check that nothing goes silently.
+use super::super::daemon_config::DaemonConfig;
+use super::super::wire::{LinkId, Wire};
+use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
+use crate::flight::detector::{EscFlags, EscSample, Telemetry};
+use crate::flight::law::LawKind;
+use crate::flight::state::State;
+use crate::flight::supervisor::{Command, Event, Events, Mode, Supervisor, Termination};
+use crate::link::convert::{
+    actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
+    esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
+    state_from_euler_and_position, state_from_odometry, EscStatus, Rejected,
+};
+use crate::link::dialect::{
+    MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
+    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, HEARTBEAT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use crate::link::gcs::{command_ack, named_float, named_int, status_text};
+use crate::link::{DecodeCounters, MavHeader, MavMessage};
+use nalgebra::Vector3;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+/// What the daemon drops and why, one counter per cause; sent to the ground station as
+/// NAMED_VALUE_INT (names of at most 10 characters) and logged when the daemon stops.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    // Datagrams.
+    /// Zero-length datagrams.
+    pub dg_empty: u64,
+    /// Datagrams on the vehicle link from an address other than the locked vehicle's.
+    pub dg_foreign: u64,
+    /// Datagrams with bytes that belong to no frame.
+    pub dg_garbage: u64,
+    /// Times the vehicle link locked to an address.
+    pub peer_lock: u64,
+    // States (ODOMETRY, or ATTITUDE(_QUATERNION) + LOCAL_POSITION_NED).
+    pub st_ok: u64,
+    pub st_nonfin: u64,
+    pub st_range: u64,
+    pub st_frame: u64,
+    /// From the wrong system/component, or on the ground-station link.
+    pub st_source: u64,
+    /// Attitude halves kept until a LOCAL_POSITION_NED pairs them, or ignored under ODOMETRY.
+    pub st_part: u64,
+    pub st_stale: u64,
+    // ESC telemetry.
+    pub esc_ok: u64,
+    pub esc_bad: u64,
+    pub esc_lost: u64,
+    // Commands and set-points.
+    pub cmd_ok: u64,
+    pub cmd_unsup: u64,
+    pub cmd_bad: u64,
+    /// From a system id not in `gcs.systems` (or, on the vehicle link, not the vehicle).
+    pub cmd_sysid: u64,
+    /// Set-points outside the geofence.
+    pub cmd_fence: u64,
+    /// Commands and set-points addressed to someone else.
+    pub cmd_other: u64,
+    /// Frames of a type the daemon does not act on (heartbeats, ...).
+    pub rx_other: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Step {
+    pub t_us: u64,
+    pub position: [f64; 3],
+    pub reference: [f64; 3],
+    pub speeds: [f64; 4],
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct DaemonReport {
+    pub mode: Mode,
+    pub law: Option<LawKind>,
+    /// First detection: motor and vehicle time.
+    pub detection: Option<(u8, u64)>,
+    pub landing: Option<Vector3<f64>>,
+    pub steps: Vec<Step>,
+    pub latencies_ns: Vec<u32>,
+    pub counters: Counters,
+    pub clock: ClockCounters,
+    pub decode: DecodeCounters,
+}
+
+/// Where a message goes: the link's own destination (its `udpout` target, or every `udpin`
+/// peer), or one address.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dest {
+    Link(LinkId),
+    To(LinkId, SocketAddr),
+}
+
+/// Messages to send, in order. Reused: after warm-up it does not allocate.
+#[derive(Debug, Default)]
+pub struct Outbox {
+    pub items: Vec<(Dest, MavMessage)>,
+    /// An actuator command is among them (for the latency figures).
+    pub actuated: bool,
+}
+
+impl Outbox {
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            items: Vec::with_capacity(n),
+            actuated: false,
+        }
+    }
+    fn push(&mut self, d: Dest, m: MavMessage) {
+        self.items.push((d, m));
+    }
+    pub fn clear(&mut self) {
+        self.items.clear();
+        self.actuated = false;
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Peer {
+    addr: SocketAddr,
+    heard: Instant,
+}
+
+pub struct Node {
+    cfg: DaemonConfig,
+    lockstep: bool,
+    record: bool,
+    sup: Supervisor,
+    clock: VehicleClock,
+    peer: Option<Peer>,
+    pub decode: DecodeCounters,
+    /// Decoded frames of the datagram at hand (reused).
+    frames: Vec<(MavHeader, MavMessage)>,
+    counters: Counters,
+    period: Duration,
+    /// Wall time of the newest accepted state (staleness is judged on it alone).
+    accepted_at: Option<Instant>,
+    /// Wall time the law last stepped (on a state or coasting), and at what core time.
+    stepped_at: Option<Instant>,
+    core_us: u64,
+    /// Vehicle time of the newest accepted state.
+    vehicle_us: u64,
+    stale: u8,
+    odometry_seen: bool,
+    attitude: Option<ATTITUDE_QUATERNION_DATA>,
+    euler: Option<ATTITUDE_DATA>,
+    /// The geofence's centre: the first position seen.
+    origin: Option<Vector3<f64>>,
+    report: DaemonReport,
+}
+
+/// Log the first few occurrences of a cause, then every power of two: a flood of bad input
+/// costs a few dozen lines, not megabytes.
+fn loud(n: u64) -> bool {
+    n <= 3 || n.is_power_of_two()
+}
+
+/// Bit pattern of a state, to tell a lockstep re-send (same stamp, same content) from a new one.
+fn fingerprint(s: &State) -> u64 {
+    let q = s.attitude.quaternion();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in s
+        .position
+        .iter()
+        .chain(s.velocity.iter())
+        .chain(s.body_rates.iter())
+        .chain([q.w, q.i, q.j, q.k].iter())
+    {
+        h = (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+impl Node {
+    pub fn new(cfg: DaemonConfig, lockstep: bool, record: bool) -> Self {
+        let period_s = cfg.period_s();
+        Self {
+            sup: cfg.supervisor(),
+            clock: VehicleClock::new(&cfg.clock, period_s),
+            lockstep,
+            record,
+            peer: None,
+            decode: DecodeCounters::default(),
+            frames: Vec::with_capacity(16),
+            counters: Counters::default(),
+            period: Duration::from_secs_f64(period_s),
+            accepted_at: None,
+            stepped_at: None,
+            core_us: 0,
+            vehicle_us: 0,
+            stale: 0,
+            odometry_seen: false,
+            attitude: None,
+            euler: None,
+            origin: None,
+            report: DaemonReport {
+                law: Some(cfg.supervisor.law),
+                ..Default::default()
+            },
+            cfg,
+        }
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.sup.mode()
+    }
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    pub fn clock_counters(&self) -> ClockCounters {
+        self.clock.counters()
+    }
+    pub fn report_mut(&mut self) -> &mut DaemonReport {
+        &mut self.report
+    }
+    /// The address the vehicle link is locked to.
+    pub fn vehicle_peer(&self) -> Option<SocketAddr> {
+        self.peer.map(|p| p.addr)
+    }
+
+    pub fn finish(mut self) -> DaemonReport {
+        self.report.mode = self.sup.mode();
+        self.report.counters = self.counters;
+        self.report.clock = self.clock.counters();
+        self.report.decode = self.decode;
+        self.report
+    }
+
+    /// One datagram from `from` on `link`: the address check first, then decoding (through
+    /// `wire`, which keeps the tlog and the signature policy), then each frame.
+    pub fn on_datagram(
+        &mut self,
+        link: LinkId,
+        from: SocketAddr,
+        bytes: &[u8],
+        now: Instant,
+        wire: &mut Wire,
+        out: &mut Outbox,
+    ) {
+        if bytes.is_empty() {
+            self.counters.dg_empty += 1;
+            if loud(self.counters.dg_empty) {
+                tracing::warn!(
+                    "empty datagram from {from} ({} so far)",
+                    self.counters.dg_empty
+                );
+            }
+            return;
+        }
+        if link == LinkId::Vehicle && !self.admit(from, now) {
+            self.counters.dg_foreign += 1;
+            if loud(self.counters.dg_foreign) {
+                tracing::warn!(
+                    "datagram from {from} ignored: the vehicle link is locked to {} ({} so far)",
+                    self.vehicle_peer().map_or("?".into(), |a| a.to_string()),
+                    self.counters.dg_foreign
+                );
+            }
+            return;
+        }
+        let garbage = self.decode.garbage_bytes;
+        let mut frames = std::mem::take(&mut self.frames);
+        wire.receive(link, bytes, &mut self.decode, &mut frames);
+        if self.decode.garbage_bytes != garbage {
+            self.counters.dg_garbage += 1;
+        }
+        for (h, m) in frames.drain(..) {
+            match link {
+                LinkId::Vehicle => self.on_vehicle(&h, &m, from, now, out),
+                LinkId::Gcs => self.on_gcs(&h, &m, out),
+            }
+        }
+        self.frames = frames; // keeps its capacity
+    }
+
+    /// Whether a datagram from `from` may be read on the vehicle link.
+    fn admit(&mut self, from: SocketAddr, now: Instant) -> bool {
+        let Some(p) = self.peer.as_mut() else {
+            return true; // not locked yet: the first valid state locks
+        };
+        if p.addr == from {
+            p.heard = now;
+            return true;
+        }
+        let release = Duration::from_secs_f64(self.cfg.link.vehicle_release_s);
+        if now.saturating_duration_since(p.heard) >= release {
+            tracing::warn!(
+                "vehicle link: {} silent for {:.1} s, released",
+                p.addr,
+                release.as_secs_f64()
+            );
+            self.peer = None;
+            return true;
+        }
+        false
+    }
+
+    fn is_vehicle(&self, h: &MavHeader) -> bool {
+        h.system_id == u32::from(self.cfg.identity.vehicle_system_id)
+            && h.component_id == self.cfg.identity.vehicle_component_id
+    }
+
+    fn for_us(&self, system: u8, component: u8) -> bool {
+        let id = self.cfg.identity;
+        (system == 0 || system == id.system_id) && (component == 0 || component == id.component_id)
+    }
+
+    fn vehicle_dest(&self) -> Dest {
+        match self.peer {
+            Some(p) => Dest::To(LinkId::Vehicle, p.addr),
+            None => Dest::Link(LinkId::Vehicle),
+        }
+    }
+
+    fn wall_elapsed(&self, now: Instant) -> Option<f64> {
+        if self.lockstep {
+            return None;
+        }
+        self.accepted_at
+            .map(|t| now.saturating_duration_since(t).as_secs_f64())
+    }
+
+    fn on_vehicle(
+        &mut self,
+        h: &MavHeader,
+        m: &MavMessage,
+        from: SocketAddr,
+        now: Instant,
+        out: &mut Outbox,
+    ) {
+        let is_state = matches!(
+            m,
+            MavMessage::ODOMETRY(_)
+                | MavMessage::ATTITUDE_QUATERNION(_)
+                | MavMessage::ATTITUDE(_)
+                | MavMessage::LOCAL_POSITION_NED(_)
+                | MavMessage::ESC_STATUS(_)
+                | MavMessage::ESC_INFO(_)
+                | MavMessage::ESC_TELEMETRY_1_TO_4(_)
+        );
+        if is_state && !self.is_vehicle(h) {
+            self.counters.st_source += 1;
+            if loud(self.counters.st_source) {
+                tracing::warn!(
+                    "state from {}/{} dropped: not the vehicle ({} so far)",
+                    h.system_id,
+                    h.component_id,
+                    self.counters.st_source
+                );
+            }
+            return;
+        }
+        match m {
+            MavMessage::ODOMETRY(o) => {
+                self.odometry_seen = true;
+                let r = state_from_odometry(o);
+                self.on_state(r, from, now, out);
+            }
+            MavMessage::ATTITUDE_QUATERNION(a) => {
+                self.counters.st_part += 1;
+                if !self.odometry_seen {
+                    self.attitude = Some(a.clone());
+                }
+            }
+            MavMessage::ATTITUDE(a) => {
+                self.counters.st_part += 1;
+                if !self.odometry_seen {
+                    self.euler = Some(a.clone());
+                }
+            }
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                let r = match (&self.attitude, &self.euler) {
+                    _ if self.odometry_seen => None,
+                    (Some(a), _) => Some(state_from_attitude_and_position(a, p)),
+                    (None, Some(e)) => Some(state_from_euler_and_position(e, p)),
+                    _ => None,
+                };
+                match r {
+                    Some(r) => self.on_state(r, from, now, out),
+                    None => self.counters.st_part += 1,
+                }
+            }
+            MavMessage::ESC_STATUS(e) => match esc_status_from_message(e) {
+                Ok(s) => self.on_esc(&s, now, out),
+                Err(e) => self.esc_rejected(e),
+            },
+            MavMessage::ESC_INFO(e) => match esc_info_from_message(e) {
+                Ok(i) => match self.clock.esc(i.time_usec, self.wall_elapsed(now)) {
+                    Some(t) => {
+                        self.counters.esc_ok += 1;
+                        let flags = EscFlags {
+                            time_us: t,
+                            failure_flags: i.failure_flags,
+                            online: i.online,
+                        };
+                        let ev = self.sup.on_esc_flags(&flags);
+                        self.events(&ev, out);
+                    }
+                    None => self.esc_time_rejected(i.time_usec),
+                },
+                Err(e) => self.esc_rejected(e),
+            },
+            MavMessage::ESC_TELEMETRY_1_TO_4(e) => {
+                // It carries no time stamp: it counts as of the newest accepted state.
+                let s = esc_status_from_telemetry_1_to_4(e, self.vehicle_us);
+                self.on_esc(&s, now, out);
+            }
+            MavMessage::COMMAND_LONG(c) => {
+                if !self.for_us(c.target_system, c.target_component) {
+                    self.counters.cmd_other += 1;
+                } else if !self.is_vehicle(h) {
+                    self.refused_system(h);
+                } else {
+                    self.unsupported(c.command, c.target_component, self.vehicle_dest(), out);
+                }
+            }
+            _ => self.counters.rx_other += 1,
+        }
+    }
+
+    fn on_esc(&mut self, s: &EscStatus, now: Instant, out: &mut Outbox) {
+        let Some(t) = self.clock.esc(s.time_usec, self.wall_elapsed(now)) else {
+            self.esc_time_rejected(s.time_usec);
+            return;
+        };
+        self.counters.esc_ok += 1;
+        let sample = EscSample {
+            time_us: t,
+            speed_rad_s: s.rpm_rad_s.map(f64::abs),
+            current_a: s.current_a,
+        };
+        let ev = self.sup.on_esc(&sample);
+        self.events(&ev, out);
+    }
+
+    fn esc_time_rejected(&mut self, t: u64) {
+        let c = self.clock.counters();
+        let n = c.esc_future + c.esc_old;
+        if loud(n) {
+            tracing::warn!(
+                "ESC sample stamped {t} µs dropped: newest state at {} µs ({n} so far)",
+                self.vehicle_us
+            );
+        }
+    }
+
+    fn esc_rejected(&mut self, e: Rejected) {
+        self.counters.esc_bad += 1;
+        if loud(self.counters.esc_bad) {
+            tracing::warn!(
+                "ESC message dropped ({} so far): {e}",
+                self.counters.esc_bad
+            );
+        }
+    }
+
+    fn on_state(
+        &mut self,
+        r: Result<(u64, State), Rejected>,
+        from: SocketAddr,
+        now: Instant,
+        out: &mut Outbox,
+    ) {
+        let (t, state) = match r {
+            Ok(x) => x,
+            Err(e) => {
+                let n = match e {
+                    Rejected::NonFinite(_) => &mut self.counters.st_nonfin,
+                    Rejected::Frame { .. } => &mut self.counters.st_frame,
+                    _ => &mut self.counters.st_range,
+                };
+                *n += 1;
+                if loud(*n) {
+                    tracing::warn!("state dropped ({} of its kind so far): {e}", *n);
+                }
+                return;
+            }
+        };
+        let verdict = self
+            .clock
+            .judge(t, fingerprint(&state), self.wall_elapsed(now));
+        let core = match verdict {
+            Verdict::Accept(core) => {
+                self.counters.st_ok += 1;
+                core
+            }
+            Verdict::Resync { core_us, jump_us } => {
+                let text = format!(
+                    "vehicle clock jumped {:+.3} s: resync",
+                    jump_us as f64 * 1e-6
+                );
+                tracing::warn!("{text}");
+                out.push(
+                    Dest::Link(LinkId::Gcs),
+                    status_text(MavSeverity::MAV_SEVERITY_WARNING, &text),
+                );
+                core_us
+            }
+            Verdict::Resend => {
+                // A lockstep re-send: our answer was lost; answer again.
+                self.accepted_at = Some(now);
+                let cmd = *self.sup.last_command();
+                if cmd.send {
+                    self.actuate(t, &cmd, out);
+                }
+                return;
+            }
+            Verdict::Old | Verdict::Future => {
+                let c = self.clock.counters();
+                let n = c.old + c.future;
+                if loud(n) {
+                    tracing::warn!(
+                        "state stamped {t} µs dropped ({verdict:?}): newest accepted {} µs ({n} so far)",
+                        self.vehicle_us
+                    );
+                }
+                // In lockstep the vehicle waits for an answer to every state: answer with the
+                // last good command, so that the protocol goes on and a consistent jump can
+                // show itself. In real time nothing is sent.
+                if self.lockstep {
+                    let cmd = *self.sup.last_command();
+                    if cmd.send {
+                        self.actuate(t, &cmd, out);
+                    }
+                }
+                return;
+            }
+        };
+        if self.peer.is_none() {
+            self.peer = Some(Peer {
+                addr: from,
+                heard: now,
+            });
+            self.counters.peer_lock += 1;
+            tracing::info!("vehicle link locked to {from}");
+        }
+        self.accepted_at = Some(now);
+        self.stepped_at = Some(now);
+        self.core_us = core;
+        self.vehicle_us = t;
+        self.origin.get_or_insert(state.position);
+        if self.stale > 0 {
+            self.stale = 0;
+            out.push(
+                Dest::Link(LinkId::Gcs),
+                status_text(MavSeverity::MAV_SEVERITY_NOTICE, "state back"),
+            );
+        }
+        let (cmd, ev) = self.sup.step(core, &state);
+        if cmd.send {
+            self.actuate(t, &cmd, out);
+        }
+        if self.record {
+            let p = state.position;
+            let r = self.sup.reference().unwrap_or(p);
+            self.report.steps.push(Step {
+                t_us: t,
+                position: [p.x, p.y, p.z],
+                reference: [r.x, r.y, r.z],
+                speeds: cmd.speeds,
+            });
+        }
+        self.events(&ev, out);
+    }
+
+    fn actuate(&mut self, t: u64, cmd: &Command, out: &mut Outbox) {
+        let omega_max = self.cfg.vehicle.max_rotor_speed_rad_s;
+        let msg = MavMessage::HIL_ACTUATOR_CONTROLS(actuators_from_speeds(
+            t,
+            &cmd.speeds,
+            omega_max,
+            cmd.armed,
+            self.lockstep,
+        ));
+        out.push(self.vehicle_dest(), msg);
+        out.actuated = true;
+    }
+
+    fn on_gcs(&mut self, h: &MavHeader, m: &MavMessage, out: &mut Outbox) {
+        match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) => {
+                if !self.for_us(p.target_system, p.target_component) {
+                    self.counters.cmd_other += 1;
+                } else if !self.cfg.gcs.systems.allows(h.system_id) {
+                    self.refused_system(h);
+                } else {
+                    self.on_target(p);
+                }
+            }
+            MavMessage::COMMAND_LONG(c) => {
+                if !self.for_us(c.target_system, c.target_component) {
+                    self.counters.cmd_other += 1;
+                } else if !self.cfg.gcs.systems.allows(h.system_id) {
+                    self.refused_system(h);
+                } else {
+                    self.unsupported(c.command, c.target_component, Dest::Link(LinkId::Gcs), out);
+                }
+            }
+            MavMessage::ODOMETRY(_)
+            | MavMessage::LOCAL_POSITION_NED(_)
+            | MavMessage::ATTITUDE_QUATERNION(_)
+            | MavMessage::ATTITUDE(_) => {
+                // State is taken only from the vehicle link.
+                self.counters.st_source += 1;
+            }
+            _ => self.counters.rx_other += 1,
+        }
+    }
+
+    fn refused_system(&mut self, h: &MavHeader) {
+        self.counters.cmd_sysid += 1;
+        if loud(self.counters.cmd_sysid) {
+            tracing::warn!(
+                "command from system {} component {} ignored: not an allowed system ({} so far)",
+                h.system_id,
+                h.component_id,
+                self.counters.cmd_sysid
+            );
+        }
+    }
+
+    fn on_target(&mut self, p: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
+        let ignore_position = p.type_mask.bits() & 0b111 != 0;
+        let v = Vector3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+        if p.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED
+            || ignore_position
+            || !v.iter().all(|x| x.is_finite() && x.abs() < 1e4)
+        {
+            self.counters.cmd_bad += 1;
+            if loud(self.counters.cmd_bad) {
+                tracing::warn!(
+                    "position target dropped: {:?} frame, mask {:#x} ({} so far)",
+                    p.coordinate_frame,
+                    p.type_mask.bits(),
+                    self.counters.cmd_bad
+                );
+            }
+            return;
+        }
+        let f = self.cfg.geofence;
+        let altitude = self.cfg.supervisor.ground_z_m - v.z;
+        let centre = self.origin.unwrap_or(v);
+        let radius = (v - centre).xy().norm();
+        if radius > f.radius_m || altitude < f.min_altitude_m || altitude > f.max_altitude_m {
+            self.counters.cmd_fence += 1;
+            if loud(self.counters.cmd_fence) {
+                tracing::warn!(
+                    "position target {v:?} refused: outside the geofence ({radius:.1} m out, \
+                     {altitude:.1} m up; limits {} m, {}-{} m)",
+                    f.radius_m,
+                    f.min_altitude_m,
+                    f.max_altitude_m
+                );
+            }
+            return;
+        }
+        self.counters.cmd_ok += 1;
+        tracing::info!("new target {v:?}");
+        self.sup.set_target(v);
+    }
+
+    fn unsupported(&mut self, command: MavCmd, target_component: u8, to: Dest, out: &mut Outbox) {
+        self.counters.cmd_unsup += 1;
+        if target_component == 0 {
+            return; // a broadcast others may answer
+        }
+        if loud(self.counters.cmd_unsup) {
+            tracing::warn!(
+                "unsupported command {command:?} ({} so far)",
+                self.counters.cmd_unsup
+            );
+        }
+        out.push(to, command_ack(command, MavResult::MAV_RESULT_UNSUPPORTED));
+    }
+
+    fn events(&mut self, ev: &Events, out: &mut Outbox) {
+        for e in ev.iter().copied() {
+            let g = Dest::Link(LinkId::Gcs);
+            let t = self.vehicle_us;
+            let text = |sev, s: &str| {
+                tracing::info!("status: {s}");
+                status_text(sev, s)
+            };
+            match e {
+                Event::Mode(m) => {
+                    out.push(
+                        g,
+                        text(
+                            MavSeverity::MAV_SEVERITY_CRITICAL,
+                            &format!("mode {}", m.name()),
+                        ),
+                    );
+                }
+                Event::Failure {
+                    detection,
+                    off,
+                    pair,
+                    law,
+                } => {
+                    let s = match (off, pair) {
+                        (Some(o), Some(p)) => format!(
+                            "motor {} failed, {o} off: birotor {}, {}",
+                            detection.motor,
+                            p.label(),
+                            law.name()
+                        ),
+                        _ => format!(
+                            "motor {} failed ({})",
+                            detection.motor,
+                            detection.cause.name()
+                        ),
+                    };
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
+                    if self.report.detection.is_none() {
+                        let at = self.clock.vehicle_us(detection.time_us);
+                        self.report.detection = Some((detection.motor, at));
+                        out.push(g, named_float(at, "detect_s", at as f64 * 1e-6));
+                    }
+                }
+                Event::Plan { landing } => {
+                    self.report.landing = Some(landing);
+                    out.push(g, named_float(t, "land_n", landing.x));
+                    out.push(g, named_float(t, "land_e", landing.y));
+                    let s = format!("landing at N {:.2} E {:.2}", landing.x, landing.y);
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &s));
+                }
+                Event::Terminated(why) => {
+                    let s = match why {
+                        Termination::FlyingMotorFailed(m) => {
+                            format!("TERMINATE: motor {m} failed in birotor")
+                        }
+                        Termination::Tilt => "TERMINATE: tilt limit".to_string(),
+                    };
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_EMERGENCY, &s));
+                }
+                Event::Engaged(l) => {
+                    let s = format!("spin up: {} engaged", l.name());
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &s));
+                }
+                Event::Touchdown => {
+                    out.push(
+                        g,
+                        text(MavSeverity::MAV_SEVERITY_INFO, "touchdown: motors off"),
+                    );
+                }
+                Event::Telemetry(Telemetry::Lost) => {
+                    self.counters.esc_lost += 1;
+                    out.push(
+                        g,
+                        text(MavSeverity::MAV_SEVERITY_WARNING, "ESC telemetry lost"),
+                    );
+                }
+                Event::Telemetry(Telemetry::Ok) => {
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, "ESC telemetry ok"));
+                }
+                Event::Telemetry(Telemetry::Waiting) => {}
+            }
+        }
+    }
+
+    /// Every control period of wall time. In real time a period with no accepted state is flown
+    /// on the model's prediction (lost datagrams must not starve the law); past
+    /// `stale.report_after_s` without one, the stale ladder: reported, hover thrust with zero
+    /// torque, then a slow descent.
+    pub fn tick(&mut self, now: Instant, out: &mut Outbox) {
+        let Some(accepted) = self.accepted_at else {
+            return;
+        };
+        if !matches!(self.sup.mode(), Mode::Nominal | Mode::Emergency) {
+            return;
+        }
+        let stale_s = now.saturating_duration_since(accepted).as_secs_f64();
+        let s = self.cfg.supervisor.stale;
+        if stale_s < s.report_after_s {
+            if self.lockstep {
+                return; // the vehicle waits for us: there is no period to coast through
+            }
+            let Some(stepped) = self.stepped_at else {
+                return;
+            };
+            if now.saturating_duration_since(stepped) < self.period.mul_f64(1.5) {
+                return;
+            }
+            let core = self.core_us + self.period.as_micros() as u64;
+            if let Some((cmd, ev)) = self.sup.coast(core) {
+                self.core_us = core;
+                self.stepped_at = Some(stepped + self.period);
+                if cmd.send {
+                    let t = self.clock.vehicle_us(core);
+                    self.actuate(t, &cmd, out);
+                }
+                self.events(&ev, out);
+            }
+            return;
+        }
+        if self.stale == 0 {
+            self.stale = 1;
+            self.counters.st_stale += 1;
+            out.push(
+                Dest::Link(LinkId::Gcs),
+                status_text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "state stale: hover thrust",
+                ),
+            );
+            self.heartbeat(out);
+        }
+        if self.stale == 1 && stale_s >= s.descend_after_s {
+            self.stale = 2;
+            out.push(
+                Dest::Link(LinkId::Gcs),
+                status_text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "state stale: slow descent",
+                ),
+            );
+        }
+        let cmd = self.sup.stale_command(stale_s);
+        if cmd.send {
+            let t = self.vehicle_us;
+            self.actuate(t, &cmd, out);
+        }
+    }
+
+    pub fn heartbeat(&mut self, out: &mut Outbox) {
+        let mode = self.sup.mode();
+        let status = match mode {
+            _ if self.stale > 0 => MavState::MAV_STATE_CRITICAL,
+            Mode::Waiting | Mode::Landed => MavState::MAV_STATE_STANDBY,
+            Mode::Nominal => MavState::MAV_STATE_ACTIVE,
+            Mode::Emergency => MavState::MAV_STATE_EMERGENCY,
+            Mode::Terminated => MavState::MAV_STATE_FLIGHT_TERMINATION,
+        };
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        base.set(
+            MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+            self.sup.last_command().armed,
+        );
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: mode.number(),
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: base,
+            system_status: status,
+            mavlink_version: 3,
+        });
+        out.push(Dest::Link(LinkId::Gcs), hb.clone());
+        out.push(self.vehicle_dest(), hb);
+    }
+
+    pub fn actuator_status(&mut self, out: &mut Outbox) {
+        if self.accepted_at.is_none() {
+            return;
+        }
+        let speeds = self.sup.last_command().speeds;
+        out.push(
+            Dest::Link(LinkId::Gcs),
+            MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(
+                self.vehicle_us,
+                &speeds,
+                0b1111,
+            )),
+        );
+    }
+
+    /// Every counter by its NAMED_VALUE_INT name.
+    pub fn counter_list(&self) -> [(&'static str, u64); 34] {
+        let c = self.counters;
+        let d = self.decode;
+        let k = self.clock.counters();
+        let det = self.sup.detector_counters();
+        [
+            ("dg_empty", c.dg_empty),
+            ("dg_foreign", c.dg_foreign),
+            ("rx_garbage", c.dg_garbage),
+            ("rx_crc", d.crc_errors),
+            ("rx_trunc", d.truncated),
+            ("rx_unknown", d.unknown_ids),
+            ("rx_flags", d.bad_flags),
+            ("rx_invalid", d.invalid_payloads),
+            ("rx_v1", d.frames_v1),
+            ("rx_other", c.rx_other),
+            ("peer_lock", c.peer_lock),
+            ("st_ok", c.st_ok),
+            ("st_nonfin", c.st_nonfin),
+            ("st_range", c.st_range),
+            ("st_frame", c.st_frame),
+            ("st_source", c.st_source),
+            ("st_part", c.st_part),
+            ("st_old", k.old),
+            ("st_future", k.future),
+            ("st_resend", k.resend),
+            ("st_resync", k.resync),
+            ("st_stale", c.st_stale),
+            ("esc_ok", c.esc_ok),
+            ("esc_bad", c.esc_bad),
+            ("esc_future", k.esc_future),
+            ("esc_old", k.esc_old + det.stale),
+            ("esc_lost", c.esc_lost),
+            ("cmd_ok", c.cmd_ok),
+            ("cmd_unsup", c.cmd_unsup),
+            ("cmd_bad", c.cmd_bad),
+            ("cmd_sysid", c.cmd_sysid),
+            ("cmd_fence", c.cmd_fence),
+            ("cmd_other", c.cmd_other),
+            ("esc_nonfin", det.non_finite),
+        ]
+    }
+
+    pub fn send_counters(&self, out: &mut Outbox) {
+        let t = self.vehicle_us;
+        for (name, v) in self.counter_list() {
+            out.push(Dest::Link(LinkId::Gcs), named_int(t, name, v));
+        }
+    }
+
+    /// The counters as one log line (the non-zero ones).
+    pub fn counter_line(&self) -> String {
+        let mut s = String::new();
+        for (name, v) in self.counter_list() {
+            if v > 0 {
+                s.push_str(&format!(" {name}={v}"));
+            }
+        }
+        s
+    }
+}
