@@ -218,6 +218,38 @@ impl Node {
     pub fn report_mut(&mut self) -> &mut DaemonReport {
         &mut self.report
     }
+    pub fn decode_counters(&self) -> DecodeCounters {
+        self.decode
+    }
+
+    /// How many decoded frames have an outcome: each ends in exactly one counter, so this equals
+    /// `decode_counters().frames_ok` (the fuzz test checks it).
+    pub fn frames_accounted(&self) -> u64 {
+        let c = self.counters;
+        let k = self.clock.counters();
+        c.st_ok
+            + c.st_nonfin
+            + c.st_range
+            + c.st_frame
+            + c.st_source
+            + c.st_part
+            + k.old
+            + k.future
+            + k.resend
+            + k.resync
+            + c.esc_ok
+            + c.esc_bad
+            + k.esc_future
+            + k.esc_old
+            + c.cmd_ok
+            + c.cmd_unsup
+            + c.cmd_bad
+            + c.cmd_sysid
+            + c.cmd_fence
+            + c.cmd_other
+            + c.rx_other
+    }
+
     /// The address the vehicle link is locked to.
     pub fn vehicle_peer(&self) -> Option<SocketAddr> {
         self.peer.map(|p| p.addr)
