@@ -1,4 +1,8 @@
-//! MAVLink framing: [`Framer`] writes MAVLink 2 frames; [`decode`] splits a datagram into frames.
+//! MAVLink framing: [`Framer`] writes MAVLink 2 frames, signed or not; [`decode`] splits a
+//! datagram into frames.
+//!
+//! This decoder, not the `mavlink` crate's reader, because it sees every rejected frame and
+//! says why (the crate's reader skips them silently), which the counters need (SPEC §8).
 //!
 //! The decoder accepts MAVLink 1 and 2 (pymavlink sends v1 unless `MAVLINK20=1`). It never
 //! panics on garbage and resynchronises on the next start marker: a rejected candidate is retried
@@ -6,11 +10,17 @@
 //! candidate is only blamed (bad CRC, unknown id, truncated, …) if no valid frame starts inside
 //! it; otherwise its bytes are counted as garbage.
 //!
-//! Signed MAVLink 2 frames are accepted without checking the signature (this project does not
-//! use signing) and counted in [`DecodeCounters::frames_signed`], unlike the `mavlink` crate,
-//! which drops them silently (SPEC §8).
+//! Signed MAVLink 2 frames are decoded whole (trailer included in [`Frame::raw`]) and counted in
+//! [`DecodeCounters::frames_signed`]; whether the signature is good is for
+//! [`super::signing::Verifier`] to say, which the program's policy applies (`app::wire`).
+//!
+//! The only incompatibility flag the MAVLink 2 specification defines is `IFLAG_SIGNED` (0x01;
+//! mavlink.io, "Packet Serialization", incompat_flags). The `mavlink` crate also knows a
+//! `IFLAG_SYSID32` (0x02, a 4-byte system id) that is not in the specification: such frames, like
+//! any other unknown flag, are rejected and counted in `bad_flags`, as the specification requires.
 use mavlink::{calculate_crc, MavHeader, MavlinkVersion, Message};
 
+use super::signing::Signer;
 use super::MavMessage;
 
 const STX_V1: u8 = mavlink::MAV_STX;
@@ -46,6 +56,25 @@ impl Framer {
     /// Replaces `out` with one MAVLink 2 frame (unsigned) and advances the sequence number.
     /// Reuses `out`'s allocation: once it has [`MAX_FRAME_LEN`] capacity it never allocates.
     pub fn encode(&mut self, msg: &MavMessage, out: &mut Vec<u8>) {
+        self.write(msg, out, 0);
+    }
+
+    /// As [`encode`](Self::encode), signed by `signer` for link id `link_id` at signing time `now`
+    /// (10 µs units since 2015, see [`super::signing::timestamp_from_unix_us`]).
+    pub fn encode_signed(
+        &mut self,
+        msg: &MavMessage,
+        out: &mut Vec<u8>,
+        signer: &mut Signer,
+        link_id: u8,
+        now: u64,
+    ) {
+        self.write(msg, out, IFLAG_SIGNED);
+        out.resize(out.len() + SIGNATURE, 0);
+        signer.sign(out, link_id, now);
+    }
+
+    fn write(&mut self, msg: &MavMessage, out: &mut Vec<u8>, flags: u8) {
         out.clear();
         out.resize(HEADER_V2 + MAX_PAYLOAD + CHECKSUM, 0);
         // `ser` truncates trailing zero bytes of the payload, as MAVLink 2 requires.
@@ -57,8 +86,8 @@ impl Framer {
         out[..HEADER_V2].copy_from_slice(&[
             STX_V2,
             len as u8,
-            0, // incompatibility flags
-            0, // compatibility flags
+            flags, // incompatibility flags: the CRC covers them
+            0,     // compatibility flags
             self.seq,
             self.system_id,
             self.component_id,
@@ -122,7 +151,7 @@ pub struct DecodeCounters {
     pub frames_ok: u64,
     /// Of `frames_ok`, how many were MAVLink 1.
     pub frames_v1: u64,
-    /// Of `frames_ok`, how many carried a (not checked) MAVLink 2 signature.
+    /// Of `frames_ok`, how many carried a MAVLink 2 signature (checked by the caller's policy).
     pub frames_signed: u64,
     pub garbage_bytes: u64,
     /// Bytes of the rejected candidates counted below.

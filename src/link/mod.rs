@@ -4,6 +4,7 @@
 //! - [`endpoint`]: `udpin:HOST:PORT` / `udpout:HOST:PORT` addresses.
 //! - [`udp`]: [`UdpLink`], a tokio UDP socket that remembers several peers.
 //! - [`codec`]: [`Framer`] (MAVLink 2 out) and [`decode`] (MAVLink 1 and 2 in, resynchronising).
+//! - [`signing`]: MAVLink 2 signing: key, signer, verifier with the replay rule.
 //! - [`tlog`]: pymavlink-compatible telemetry logs.
 //! - [`convert`]: MAVLink messages ↔ [`crate::flight::state::State`], actuators, ESC telemetry.
 //!
@@ -11,10 +12,12 @@
 pub mod codec;
 pub mod convert;
 pub mod endpoint;
+pub mod signing;
 pub mod tlog;
 pub mod udp;
 
 pub use codec::{decode, DecodeCounters, DecodeError, Frame, Framer};
+pub use signing::{LinkName, SigningConfig, SigningCounters, SigningKey};
 pub use endpoint::{Endpoint, EndpointError};
 pub use mavlink::dialects::ardupilotmega as dialect;
 pub use mavlink::dialects::ardupilotmega::MavMessage;
