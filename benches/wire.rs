@@ -95,6 +95,7 @@ fn lockstep(duration_s: f64) -> SitlOptions {
         duration_s: Some(duration_s),
         tlog: None,
         record: false,
+        signing_key: None,
     }
 }
 

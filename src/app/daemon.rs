@@ -16,7 +16,9 @@ use crate::link::dialect::{
     MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
     ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA,
 };
-use crate::link::{DecodeCounters, Endpoint, MavHeader, MavMessage, UdpLink, RECV_BUFFER_LEN};
+use crate::link::{
+    DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
+};
 use anyhow::Context;
 use clap::Args;
 use nalgebra::Vector3;
@@ -47,12 +49,19 @@ pub struct DaemonArgs {
     pub tlog: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// MAVLink 2 signing key: a file holding the 32-byte secret as 64 hex digits. With it,
+    /// everything sent is signed and unsigned, badly signed or replayed frames are dropped
+    /// (except unsigned ones on the links `signing.allow_unsigned_links` names).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Default)]
 pub struct DaemonOptions {
     pub lockstep: bool,
     pub tlog: Option<PathBuf>,
+    /// Sign and check every frame (policy: the configuration's `[signing]`).
+    pub signing_key: Option<SigningKey>,
     /// Keep each step's state, reference and command in the report (the demo draws them).
     pub record: bool,
     /// Keep receive-to-send times (the bench reads them).
@@ -107,9 +116,11 @@ pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
         Some(e) => e,
         None => cfg.link.gcs.parse().context("link.gcs")?,
     };
+    let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let opts = DaemonOptions {
         lockstep: a.lockstep,
         tlog: a.tlog,
+        signing_key,
         ..Default::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -161,7 +172,8 @@ pub async fn run(
     stop: impl Future<Output = ()>,
 ) -> anyhow::Result<DaemonReport> {
     let id = cfg.identity;
-    let wire = Wire::new(id.system_id, id.component_id, opts.tlog.as_deref())
+    let signing = opts.signing_key.clone().map(|k| (k, &cfg.signing));
+    let wire = Wire::new(id.system_id, id.component_id, opts.tlog.as_deref(), signing)
         .context("creating the tlog")?;
     let mut d = Daemon {
         sup: cfg.supervisor(),
@@ -204,7 +216,7 @@ pub async fn run(
             r = d.vehicle.recv(&mut vbuf) => match r {
                 Ok((n, _)) => {
                     let t0 = Instant::now();
-                    d.wire.receive(&vbuf[..n], &mut d.decode, &mut msgs);
+                    d.wire.receive(LinkName::Vehicle, &vbuf[..n], &mut d.decode, &mut msgs);
                     for (h, m) in msgs.drain(..) {
                         d.on_vehicle(&h, &m, t0).await;
                     }
@@ -213,7 +225,7 @@ pub async fn run(
             },
             r = d.gcs.recv(&mut gbuf) => match r {
                 Ok((n, _)) => {
-                    d.wire.receive(&gbuf[..n], &mut d.decode, &mut msgs);
+                    d.wire.receive(LinkName::Gcs, &gbuf[..n], &mut d.decode, &mut msgs);
                     for (h, m) in msgs.drain(..) {
                         d.on_gcs(&h, &m).await;
                     }
@@ -638,7 +650,7 @@ impl Daemon {
             ("esc_lost", c.esc_lost),
             ("esc_bad", c.esc_bad),
         ];
-        for (name, v) in all {
+        for (name, v) in all.into_iter().chain(self.wire.signing_counters().named()) {
             self.wire.named_int(&self.gcs, t, name, v).await;
         }
     }

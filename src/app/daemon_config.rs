@@ -5,6 +5,7 @@ use crate::flight::law::LawsConfig;
 use crate::flight::quad::QuadGains;
 use crate::flight::supervisor::{Supervisor, SupervisorConfig};
 use crate::flight::vehicle::Vehicle;
+use crate::link::SigningConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -19,6 +20,9 @@ pub struct DaemonConfig {
     pub quad: QuadGains,
     pub detector: DetectorConfig,
     pub supervisor: SupervisorConfig,
+    /// MAVLink 2 signing policy, used with `--signing-key`.
+    #[serde(default)]
+    pub signing: SigningConfig,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,6 +62,7 @@ impl Validate for DaemonConfig {
         self.laws.validate().map_err(|e| e.within("laws"))?;
         self.quad.validate().map_err(|e| e.within("quad"))?;
         self.detector.validate().map_err(|e| e.within("detector"))?;
+        self.signing.validate().map_err(|e| e.within("signing"))?;
         self.supervisor
             .validate()
             .map_err(|e| e.within("supervisor"))

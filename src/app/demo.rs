@@ -6,7 +6,7 @@ use super::daemon_config::DaemonConfig;
 use super::sitl::{self, SitlOptions, SitlReport};
 use crate::flight::law::LawKind;
 use crate::flight::supervisor::Mode;
-use crate::link::{Endpoint, UdpLink};
+use crate::link::{Endpoint, SigningKey, UdpLink};
 use crate::sim::plot::{draw_all, RunSeries};
 use crate::sim::vehicle::{FailureKind, ScheduledFailure, SitlScenario, VehicleEvent};
 use anyhow::Context;
@@ -53,6 +53,9 @@ pub struct DemoArgs {
     /// Where the tlogs, figures and summary go.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    /// MAVLink 2 signing key file (64 hex digits) for both programs.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -106,6 +109,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
     if cfg.supervisor.delay_compensation_ms == 0.0 {
         cfg.supervisor.delay_compensation_ms = 2.0 * a.delay_ms.max(0.0);
     }
+    let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let mut scn = SitlScenario::load(&a.scenario, &[])?;
     scn.failures = vec![ScheduledFailure {
         t_s: a.hover_s,
@@ -141,12 +145,14 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         duration_s: Some(a.hover_s + 120.0),
         tlog: Some(a.out.join("sitl.tlog")),
         record: true,
+        signing_key: signing_key.clone(),
     };
     let dopts = DaemonOptions {
         lockstep,
         tlog: Some(a.out.join("daemon.tlog")),
         record: true,
         latencies: false,
+        signing_key,
     };
     let landed = async move {
         while !matches!(*mode_rx.borrow(), Mode::Landed | Mode::Terminated) {

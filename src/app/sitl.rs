@@ -9,7 +9,9 @@ use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
     COMMAND_LONG_DATA, HEARTBEAT_DATA,
 };
-use crate::link::{DecodeCounters, Endpoint, MavHeader, MavMessage, UdpLink, RECV_BUFFER_LEN};
+use crate::link::{
+    DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
+};
 use crate::sim::vehicle::{SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
 use anyhow::Context;
 use clap::Args;
@@ -47,6 +49,11 @@ pub struct SitlArgs {
     pub duration_s: Option<f64>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// MAVLink 2 signing key (64 hex digits in a file): sign everything, and obey (actuators,
+    /// failure injection) only correctly signed frames, except unsigned ones on the links the
+    /// scenario's `signing.allow_unsigned_links` names ("vehicle": the controller's link).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone)]
@@ -58,6 +65,8 @@ pub struct SitlOptions {
     pub tlog: Option<PathBuf>,
     /// Keep the trajectory in the report (the demo draws it).
     pub record: bool,
+    /// Sign and check every frame (policy: the scenario's `[signing]`).
+    pub signing_key: Option<SigningKey>,
 }
 
 /// One control period of the vehicle, for the demo's report.
@@ -92,6 +101,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
     if !(a.speed.is_finite() && a.speed > 0.0 && a.delay_ms.is_finite() && a.delay_ms >= 0.0) {
         anyhow::bail!("--speed must be > 0 and --delay-ms >= 0");
     }
+    let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let opts = SitlOptions {
         lockstep: a.lockstep,
         speed: a.speed,
@@ -99,6 +109,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         duration_s: a.duration_s,
         tlog: a.tlog,
         record: false,
+        signing_key,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -147,7 +158,8 @@ pub async fn run(
     opts: SitlOptions,
     stop: impl Future<Output = ()>,
 ) -> anyhow::Result<SitlReport> {
-    let wire = Wire::new(1, 1, opts.tlog.as_deref()).context("creating the tlog")?;
+    let signing = opts.signing_key.clone().map(|k| (k, &scn.signing));
+    let wire = Wire::new(1, 1, opts.tlog.as_deref(), signing).context("creating the tlog")?;
     let veh = SimVehicle::new(&scn);
     let period = Duration::from_micros(veh.period_us());
     let mut s = Sitl {
@@ -195,7 +207,7 @@ pub async fn run(
             _ = &mut stop => break,
             r = s.link.recv(&mut buf) => match r {
                 Ok((n, _)) => {
-                    s.wire.receive(&buf[..n], &mut s.decode, &mut msgs);
+                    s.wire.receive(LinkName::Vehicle, &buf[..n], &mut s.decode, &mut msgs);
                     for (h, m) in msgs.drain(..) {
                         s.on_message(&h, &m, false).await;
                     }
@@ -204,7 +216,7 @@ pub async fn run(
             },
             r = recv_opt(s.gcs.as_ref(), &mut gbuf) => match r {
                 Ok((n, _)) => {
-                    s.wire.receive(&gbuf[..n], &mut s.decode, &mut msgs);
+                    s.wire.receive(LinkName::Gcs, &gbuf[..n], &mut s.decode, &mut msgs);
                     for (h, m) in msgs.drain(..) {
                         s.on_message(&h, &m, true).await;
                     }
@@ -448,11 +460,16 @@ impl Sitl {
         self.wire.send(&self.link, &hb).await;
         if let Some(g) = self.gcs.as_ref() {
             self.wire.send(g, &hb).await;
+            let t = self.veh.time_us();
             if self.bad_actuators > 0 {
-                let t = self.veh.time_us();
                 self.wire
                     .named_int(g, t, "act_bad", self.bad_actuators)
                     .await;
+            }
+            if self.wire.signs() || self.wire.signing_counters().sig_setup > 0 {
+                for (name, v) in self.wire.signing_counters().named() {
+                    self.wire.named_int(g, t, name, v).await;
+                }
             }
         }
     }

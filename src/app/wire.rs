@@ -1,9 +1,23 @@
-//! What both programs do at the MAVLink edge: frame and send a message on a link, decode what
-//! arrives, log every frame to the tlog with wall-clock UNIX µs stamps.
+//! What both programs do at the MAVLink edge: frame (and sign) and send a message on a link,
+//! decode what arrives and apply the signing policy, log every frame to the tlog with wall-clock
+//! UNIX µs stamps.
+//!
+//! Signing policy, with a key: everything sent is signed; a received frame is accepted only if it
+//! is correctly signed and not a replay, or unsigned on a link that `[signing]
+//! allow_unsigned_links` names. Without a key nothing is signed or checked. SETUP_SIGNING is
+//! refused either way: keys come only from the key file. One signing stream per program (link
+//! id 0): its timestamps increase across all its links, and each peer hears it on one link.
 use crate::link::dialect::{
     MavSeverity, NAMED_VALUE_FLOAT_DATA, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA,
 };
-use crate::link::{decode, DecodeCounters, Framer, MavHeader, MavMessage, Tlog, UdpLink};
+use crate::link::signing::{
+    strip_signature, timestamp_from_unix_us, Signer, Verdict, Verifier, SIGNATURE_LEN,
+};
+use crate::link::{
+    decode, DecodeCounters, Framer, LinkName, MavHeader, MavMessage, SigningConfig,
+    SigningCounters, SigningKey, Tlog, UdpLink,
+};
+use mavlink::Message;
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -14,27 +28,79 @@ pub fn unix_us() -> u64 {
         .unwrap_or(0)
 }
 
-/// A program's MAVLink identity, its tlog and a reusable frame buffer.
+/// The signature link id of everything this program sends.
+const LINK_ID: u8 = 0;
+
+struct Security {
+    signer: Signer,
+    verifier: Verifier,
+    allow_unsigned: Vec<LinkName>,
+}
+
+/// A program's MAVLink identity, its signing state, its tlog and reusable frame buffers.
 pub struct Wire {
     framer: Framer,
     tlog: Option<Tlog>,
     out: Vec<u8>,
+    /// A frame as the tlog keeps it (signature stripped).
+    logged: Vec<u8>,
+    security: Option<Security>,
+    signing: SigningCounters,
 }
 
 impl Wire {
-    pub fn new(system_id: u8, component_id: u8, tlog: Option<&Path>) -> std::io::Result<Self> {
+    /// `signing`: the key and the policy; `None`, no signing.
+    pub fn new(
+        system_id: u8,
+        component_id: u8,
+        tlog: Option<&Path>,
+        signing: Option<(SigningKey, &SigningConfig)>,
+    ) -> std::io::Result<Self> {
+        let security = signing.map(|(key, cfg)| Security {
+            signer: Signer::new(key.clone()),
+            verifier: Verifier::new(key, cfg.max_streams),
+            allow_unsigned: cfg.allow_unsigned_links.clone(),
+        });
         Ok(Self {
             framer: Framer::new(system_id, component_id),
             tlog: tlog.map(Tlog::create).transpose()?,
             out: Vec::with_capacity(crate::link::codec::MAX_FRAME_LEN),
+            logged: Vec::with_capacity(crate::link::codec::MAX_FRAME_LEN),
+            security,
+            signing: SigningCounters::default(),
         })
     }
 
-    /// Frame `msg` and send it on `link`; a send error is logged, never fatal.
+    /// What the signing policy has rejected so far.
+    pub fn signing_counters(&self) -> SigningCounters {
+        self.signing
+    }
+
+    pub fn signs(&self) -> bool {
+        self.security.is_some()
+    }
+
+    /// Frame `msg` (signed, with a key) and send it on `link`; a send error is logged, never
+    /// fatal.
     pub async fn send(&mut self, link: &UdpLink, msg: &MavMessage) {
-        self.framer.encode(msg, &mut self.out);
+        let now = unix_us();
+        match self.security.as_mut() {
+            Some(s) => self.framer.encode_signed(
+                msg,
+                &mut self.out,
+                &mut s.signer,
+                LINK_ID,
+                timestamp_from_unix_us(now),
+            ),
+            None => self.framer.encode(msg, &mut self.out),
+        }
         if let Some(t) = self.tlog.as_mut() {
-            if let Err(e) = t.record(unix_us(), &self.out) {
+            strip_signature(
+                &self.out,
+                MavMessage::extra_crc(msg.message_id()),
+                &mut self.logged,
+            );
+            if let Err(e) = t.record(now, &self.logged) {
                 tracing::warn!("tlog: {e}");
             }
         }
@@ -72,10 +138,13 @@ impl Wire {
         self.send(link, &msg).await;
     }
 
-    /// Decode one datagram into `out` (cleared first; its capacity is reused), logging each good
-    /// frame; what does not decode is counted in `counters`.
+    /// Decode one datagram that arrived on `link` into `out` (cleared first; its capacity is
+    /// reused), keeping the frames the signing policy accepts and logging them; what does not
+    /// decode is counted in `counters`, what the policy rejects in
+    /// [`signing_counters`](Self::signing_counters).
     pub fn receive(
         &mut self,
+        link: LinkName,
         datagram: &[u8],
         counters: &mut DecodeCounters,
         out: &mut Vec<(MavHeader, MavMessage)>,
@@ -83,13 +152,86 @@ impl Wire {
         out.clear();
         let now = unix_us();
         for f in decode(datagram, counters).flatten() {
+            if !self.admit(link, f.raw, &f.header, &f.msg, now) {
+                continue;
+            }
             if let Some(t) = self.tlog.as_mut() {
-                if let Err(e) = t.record(now, f.raw) {
+                strip_signature(
+                    f.raw,
+                    MavMessage::extra_crc(f.msg.message_id()),
+                    &mut self.logged,
+                );
+                if let Err(e) = t.record(now, &self.logged) {
                     tracing::warn!("tlog: {e}");
                 }
             }
             out.push((f.header, f.msg));
         }
+    }
+
+    /// The signing policy for one decoded frame; counts and logs (rate-limited) what it refuses.
+    fn admit(
+        &mut self,
+        link: LinkName,
+        raw: &[u8],
+        h: &MavHeader,
+        msg: &MavMessage,
+        now_us: u64,
+    ) -> bool {
+        let c = &mut self.signing;
+        if matches!(msg, MavMessage::SETUP_SIGNING(_)) {
+            c.sig_setup += 1;
+            warn_some(c.sig_setup, || {
+                format!(
+                    "SETUP_SIGNING from {}/{} on the {} link refused: keys come only from the key file",
+                    h.system_id,
+                    h.component_id,
+                    link.name()
+                )
+            });
+            return false;
+        }
+        let Some(s) = self.security.as_mut() else {
+            return true;
+        };
+        let verdict = s.verifier.verify(raw, timestamp_from_unix_us(now_us));
+        c.sig_evict = s.verifier.evicted;
+        let (n, why) = match verdict {
+            Verdict::Valid => {
+                c.sig_ok += 1;
+                // The spec's rule: a newer timestamp from a signed peer moves our clock on.
+                if raw.len() >= SIGNATURE_LEN {
+                    let t = &raw[raw.len() - SIGNATURE_LEN + 1..raw.len() - 6];
+                    let mut b = [0u8; 8];
+                    b[..6].copy_from_slice(t);
+                    s.signer.observe(u64::from_le_bytes(b));
+                }
+                return true;
+            }
+            Verdict::Unsigned if s.allow_unsigned.contains(&link) => return true,
+            Verdict::Unsigned => {
+                c.sig_unsig += 1;
+                (c.sig_unsig, "unsigned")
+            }
+            Verdict::BadSignature => {
+                c.sig_bad += 1;
+                (c.sig_bad, "badly signed")
+            }
+            Verdict::Replay => {
+                c.sig_replay += 1;
+                (c.sig_replay, "replayed")
+            }
+        };
+        warn_some(n, || {
+            format!(
+                "{why} frame (message {}) from {}/{} on the {} link dropped ({n} so far)",
+                msg.message_id(),
+                h.system_id,
+                h.component_id,
+                link.name()
+            )
+        });
+        false
     }
 
     pub fn maybe_flush(&mut self) {
@@ -106,6 +248,13 @@ impl Wire {
                 tracing::warn!("tlog flush: {e}");
             }
         }
+    }
+}
+
+/// Logs the 1st-10th, then every 1000th occurrence of a cause.
+fn warn_some(n: u64, text: impl FnOnce() -> String) {
+    if n <= 10 || n.is_multiple_of(1000) {
+        tracing::warn!("{}", text());
     }
 }
 

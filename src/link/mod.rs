@@ -17,10 +17,10 @@ pub mod tlog;
 pub mod udp;
 
 pub use codec::{decode, DecodeCounters, DecodeError, Frame, Framer};
-pub use signing::{LinkName, SigningConfig, SigningCounters, SigningKey};
 pub use endpoint::{Endpoint, EndpointError};
 pub use mavlink::dialects::ardupilotmega as dialect;
 pub use mavlink::dialects::ardupilotmega::MavMessage;
 pub use mavlink::{MavHeader, MavlinkVersion};
+pub use signing::{LinkName, SigningConfig, SigningCounters, SigningKey};
 pub use tlog::{read_tlog, Tlog};
 pub use udp::{LinkCounters, UdpLink, RECV_BUFFER_LEN};

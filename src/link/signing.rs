@@ -108,13 +108,6 @@ pub enum LinkName {
 }
 
 impl LinkName {
-    /// The signature link id this program writes on the link.
-    pub fn link_id(self) -> u8 {
-        match self {
-            LinkName::Vehicle => 1,
-            LinkName::Gcs => 2,
-        }
-    }
     pub fn name(self) -> &'static str {
         match self {
             LinkName::Vehicle => "vehicle",
@@ -521,10 +514,7 @@ mod tests {
         assert_eq!(v.verify(&ok, NOW), Verdict::Valid);
         // The local clock counts as "newest seen" too.
         let mut v2 = Verifier::new(key(), 8);
-        assert_eq!(
-            v2.verify(&a, NOW + NEW_STREAM_WINDOW + 1),
-            Verdict::Replay
-        );
+        assert_eq!(v2.verify(&a, NOW + NEW_STREAM_WINDOW + 1), Verdict::Replay);
     }
 
     #[test]

@@ -26,6 +26,9 @@ pub struct SitlScenario {
     #[serde(default)]
     pub failures: Vec<ScheduledFailure>,
     pub vehicle: Vehicle,
+    /// MAVLink 2 signing policy, used with `--signing-key`.
+    #[serde(default)]
+    pub signing: crate::link::SigningConfig,
 }
 
 fn yes() -> bool {
@@ -103,6 +106,7 @@ impl Validate for SitlScenario {
                 ));
             }
         }
+        self.signing.validate().map_err(|e| e.within("signing"))?;
         self.vehicle.validate().map_err(|e| e.within("vehicle"))
     }
 }
