@@ -7,6 +7,10 @@ the COMMAND_ACKs and the vehicle's LOCAL_POSITION_NED track, stamped with vehicl
 
 Every wait is "pump messages until a condition on that state holds", with a wall-clock timeout.
 
+With a signing key (`Gcs(..., signing_key=read_signing_key(path))`, the file `--signing-key` of
+`birotor daemon`/`sitl` reads) everything the Gcs sends is signed (MAVLink 2) and pymavlink drops
+whatever arrives unsigned or badly signed.
+
 pymavlink speaks MAVLink 1 unless MAVLINK20=1 is in the environment before it is imported, so this
 module sets it: import it before anything else imports pymavlink.
 """
@@ -73,11 +77,14 @@ def component_name(comp):
 class Gcs:
     """The ground station end of the link: `udpin:HOST:PORT` (listen) or `udpout:HOST:PORT`."""
 
-    def __init__(self, url, source_system=GCS_SYSTEM, source_component=GCS_COMPONENT):
+    def __init__(self, url, source_system=GCS_SYSTEM, source_component=GCS_COMPONENT,
+                 signing_key=None, link_id=0):
         self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                source_component=source_component,
                                                dialect="common")
         self.mav = self.conn.mav
+        if signing_key is not None:
+            self.setup_signing(signing_key, link_id)
         self.sock = self.conn.port
         # Lockstep runs send fast; don't let a busy test drop telemetry.
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
@@ -96,6 +103,11 @@ class Gcs:
 
     def close(self):
         self.conn.close()
+
+    def setup_signing(self, key, link_id=0):
+        """Signs everything sent from now on with the 32-byte `key`; drops what arrives unsigned
+        or badly signed (pymavlink 2.4.50: `pack` signs, `parse_char` checks)."""
+        self.conn.setup_signing(bytes(key), sign_outgoing=True, link_id=link_id)
 
     @property
     def port(self):
@@ -227,10 +239,15 @@ class Gcs:
     # --- sending -------------------------------------------------------------------------------
 
     def send(self, comp, msg, system=VEHICLE_SYSTEM):
-        """Sends `msg` to the component that sent us (system, comp) messages (udpin), or to the
-        udpout destination."""
+        """Sends `msg` (signed, with a key) to the component that sent us (system, comp) messages
+        (udpin), or to the udpout destination. Returns the bytes sent."""
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
+        self.send_bytes(comp, buf, system)
+        return bytes(buf)
+
+    def send_bytes(self, comp, buf, system=VEHICLE_SYSTEM):
+        """Sends raw bytes as `send` would (for tests: forged, replayed, unsigned frames)."""
         if self.udpin:
             addr = self.addresses.get((system, comp))
             if addr is None:
@@ -278,7 +295,25 @@ class Gcs:
             n, e, d, 0, 0, 0, 0, 0, 0, 0, 0))
 
 
+def read_signing_key(path):
+    """The 32-byte secret from a key file: 64 hex digits, whitespace around them allowed."""
+    with open(path) as f:
+        key = bytes.fromhex(f.read().strip())
+    if len(key) != 32:
+        raise ValueError(f"{path}: expected 64 hex digits (32 bytes), got {2 * len(key)}")
+    return key
+
+
 def add_gcs_argument(parser):
     parser.add_argument("--gcs", default="udpin:127.0.0.1:14550",
                         help="where the sitl and the daemon send telemetry: udpin:HOST:PORT to "
                              "listen there (default %(default)s)")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="MAVLink 2 signing key file (64 hex digits), as given to the "
+                             "programs' --signing-key")
+
+
+def gcs_from_args(args):
+    """The Gcs that `add_gcs_argument`'s options describe."""
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    return Gcs(args.gcs, signing_key=key)

@@ -138,7 +138,7 @@ def print_report(r, out=sys.stdout):
 
 def main(argv=None):
     args = parse_args(argv)
-    gcs = bm.Gcs(args.gcs)
+    gcs = bm.gcs_from_args(args)
     try:
         report = run(gcs, move=args.move, motor=args.motor, kind=args.type, after=args.after,
                      at_speed=args.at_speed, sag_window=args.sag_window, timeout=args.timeout)

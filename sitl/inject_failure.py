@@ -37,7 +37,7 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
-    gcs = bm.Gcs(args.gcs)
+    gcs = bm.gcs_from_args(args)
     try:
         gcs.wait_heartbeats((bm.SITL,), timeout=args.timeout)
         if args.signal:

@@ -65,7 +65,7 @@ class Watcher:
 
 def main(argv=None):
     args = parse_args(argv)
-    gcs = bm.Gcs(args.gcs)
+    gcs = bm.gcs_from_args(args)
     gcs.listeners.append(Watcher(gcs))
     try:
         if args.duration is None:

@@ -67,6 +67,14 @@ class Rig:
         self.vehicle_port = free_udp_port()
         self.programs = {}
 
+    def use_signing_key(self, key):
+        """Writes `key` (32 bytes) to a key file for the programs' --signing-key, sets the
+        ground station up to sign with it, and returns the file's path."""
+        path = self.tmp_path / "signing.key"
+        path.write_text(key.hex() + "\n")
+        self.gcs.setup_signing(key)
+        return path
+
     def _start(self, name, args):
         self.programs[name] = Program(name, args, self.tmp_path / f"{name}.log")
         return self.programs[name]
