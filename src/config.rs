@@ -75,6 +75,84 @@ pub fn non_negative(key: &str, v: f64) -> Result<(), KeyError> {
     }
 }
 
+/// A number as people write it: plain near 1, in exponent notation when very large or small.
+pub fn show(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// `lo <= v <= hi` and finite (NaN fails).
+pub fn in_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), KeyError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(KeyError::new(
+            key,
+            format!(
+                "must be a finite number in [{}, {}], got {}",
+                show(lo),
+                show(hi),
+                show(v)
+            ),
+        ))
+    }
+}
+
+/// `lo <= v <= hi`, for counts and integer rates.
+pub fn int_in_range(key: &str, v: u64, lo: u64, hi: u64) -> Result<(), KeyError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(KeyError::new(
+            key,
+            format!("must be in {lo}..={hi}, got {v}"),
+        ))
+    }
+}
+
+/// Bounds shared by every frequency, speed and time in the configuration and on the command
+/// line: wide enough for any real use, narrow enough that no timer, `Duration` or step count
+/// derived from them can overflow, vanish or run for ever.
+pub mod bounds {
+    /// Frequencies of timers and telemetry (Hz).
+    pub const MIN_HZ: f64 = 0.01;
+    pub const MAX_HZ: f64 = 1000.0;
+    /// Control loops (Hz); integer rates.
+    pub const MAX_CONTROL_HZ: u64 = 1000;
+    pub const MAX_PLANT_HZ: u64 = 100_000;
+    /// Speeds (m/s) and speed factors.
+    pub const MIN_SPEED: f64 = 1e-3;
+    pub const MAX_SPEED: f64 = 1e4;
+    /// Transport delays and delay compensation (s).
+    pub const MAX_DELAY_S: f64 = 10.0;
+    /// Durations and times (s): about 116 days.
+    pub const MAX_DURATION_S: f64 = 1e7;
+}
+
+/// A frequency in [`bounds::MIN_HZ`], [`bounds::MAX_HZ`].
+pub fn frequency(key: &str, hz: f64) -> Result<(), KeyError> {
+    in_range(key, hz, bounds::MIN_HZ, bounds::MAX_HZ)
+}
+
+/// A time or duration in [0, [`bounds::MAX_DURATION_S`]].
+pub fn duration(key: &str, s: f64) -> Result<(), KeyError> {
+    in_range(key, s, 0.0, bounds::MAX_DURATION_S)
+}
+
+/// A duration in (0, [`bounds::MAX_DURATION_S`]].
+pub fn positive_duration(key: &str, s: f64) -> Result<(), KeyError> {
+    positive(key, s)?;
+    duration(key, s)
+}
+
+/// A speed in [[`bounds::MIN_SPEED`], [`bounds::MAX_SPEED`]].
+pub fn speed(key: &str, v: f64) -> Result<(), KeyError> {
+    in_range(key, v, bounds::MIN_SPEED, bounds::MAX_SPEED)
+}
+
 pub fn finite(key: &str, v: &[f64]) -> Result<(), KeyError> {
     if v.iter().all(|x| x.is_finite()) {
         Ok(())
@@ -107,6 +185,46 @@ fn load_table_depth(path: &Path, depth: usize) -> Result<toml::Table, ConfigErro
     Ok(table)
 }
 
+/// Largest configuration file read.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// The text of a configuration file: only a regular file of at most [`MAX_FILE_BYTES`], so a
+/// device (`/dev/urandom`), a FIFO or a directory is refused rather than read for ever.
+pub fn read_text(path: &Path) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let io = |source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let refuse = |message: String| ConfigError::Parse {
+        path: path.to_path_buf(),
+        message,
+    };
+    // Checked before opening: opening a FIFO blocks until someone writes to it.
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(refuse("not a regular file".into()));
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(refuse(format!(
+            "{} bytes, larger than the {MAX_FILE_BYTES}-byte limit for a configuration file",
+            meta.len()
+        )));
+    }
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::new();
+    // The file may have grown since: never read more than the limit.
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(refuse(format!(
+            "larger than the {MAX_FILE_BYTES}-byte limit for a configuration file"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|_| refuse("not UTF-8 text".into()))
+}
+
 fn read_raw(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
     if depth > 8 {
         return Err(ConfigError::Parse {
@@ -114,10 +232,7 @@ fn read_raw(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
             message: "`file` includes nest deeper than 8 levels".into(),
         });
     }
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text = read_text(path)?;
     let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| ConfigError::Parse {

@@ -45,7 +45,21 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            std::process::ExitCode::from(exit_status(&e))
         }
+    }
+}
+
+/// 2 for usage and configuration errors (as clap uses for its own), 1 for runtime failures.
+fn exit_status(e: &anyhow::Error) -> u8 {
+    let usage = e.chain().any(|c| {
+        c.is::<birotor::config::ConfigError>()
+            || c.is::<birotor::link::signing::KeyError>()
+            || c.is::<birotor::link::EndpointError>()
+    });
+    if usage {
+        2
+    } else {
+        1
     }
 }

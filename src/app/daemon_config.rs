@@ -1,5 +1,5 @@
 //! The daemon's configuration file (`config/daemon.toml`).
-use crate::config::{positive, ConfigError, KeyError, Validate};
+use crate::config::{bounds, frequency, int_in_range, ConfigError, KeyError, Validate};
 use crate::flight::detector::DetectorConfig;
 use crate::flight::law::LawsConfig;
 use crate::flight::quad::QuadGains;
@@ -52,12 +52,15 @@ pub struct DaemonRates {
 
 impl Validate for DaemonConfig {
     fn validate(&self) -> Result<(), KeyError> {
-        if self.rates.control_hz == 0 {
-            return Err(KeyError::new("rates.control_hz", "must be > 0"));
-        }
-        positive("rates.actuator_status_hz", self.rates.actuator_status_hz)?;
-        positive("rates.heartbeat_hz", self.rates.heartbeat_hz)?;
-        positive("rates.counters_hz", self.rates.counters_hz)?;
+        int_in_range(
+            "rates.control_hz",
+            self.rates.control_hz.into(),
+            1,
+            bounds::MAX_CONTROL_HZ,
+        )?;
+        frequency("rates.actuator_status_hz", self.rates.actuator_status_hz)?;
+        frequency("rates.heartbeat_hz", self.rates.heartbeat_hz)?;
+        frequency("rates.counters_hz", self.rates.counters_hz)?;
         self.vehicle.validate().map_err(|e| e.within("vehicle"))?;
         self.laws.validate().map_err(|e| e.within("laws"))?;
         self.quad.validate().map_err(|e| e.within("quad"))?;

@@ -35,16 +35,16 @@ pub struct DemoArgs {
     /// The birotor law (default: the daemon configuration's).
     #[arg(long)]
     pub law: Option<LawKind>,
-    /// The motor that fails.
-    #[arg(long, default_value_t = 2)]
+    /// The motor that fails (1-4).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=4))]
     pub motor: u8,
     #[arg(long, value_enum, default_value = "off")]
     pub failure: Failure,
-    /// Transport delay each way (ms).
-    #[arg(long, default_value_t = 0.0)]
+    /// Transport delay each way (ms), 0 to 10 000.
+    #[arg(long, default_value_t = 0.0, value_parser = super::cli::delay_ms)]
     pub delay_ms: f64,
-    /// Hover this long before the failure (s).
-    #[arg(long, default_value_t = 5.0)]
+    /// Hover this long before the failure (s), 0 to 1e7.
+    #[arg(long, default_value_t = 5.0, value_parser = super::cli::duration_s)]
     pub hover_s: f64,
     #[arg(long, default_value = "config/sitl-hover.toml")]
     pub scenario: PathBuf,
@@ -75,9 +75,6 @@ pub struct Summary {
 }
 
 pub fn main(a: DemoArgs) -> anyhow::Result<()> {
-    if !(1..=4).contains(&a.motor) {
-        anyhow::bail!("--motor must be 1-4");
-    }
     let started = std::time::Instant::now();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

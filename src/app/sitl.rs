@@ -35,17 +35,17 @@ pub struct SitlArgs {
     /// Lockstep: wait for the controller's answer to each state (SPEC §8), as fast as it goes.
     #[arg(long)]
     pub lockstep: bool,
-    /// Real-time speed factor (ignored in lockstep).
-    #[arg(long, default_value_t = 1.0)]
+    /// Real-time speed factor (ignored in lockstep), 1e-3 to 1e4.
+    #[arg(long, default_value_t = 1.0, value_parser = super::cli::speed_factor)]
     pub speed: f64,
-    /// Transport delay each way (ms): actuators in and state out.
-    #[arg(long, default_value_t = 0.0)]
+    /// Transport delay each way (ms): actuators in and state out; 0 to 10 000.
+    #[arg(long, default_value_t = 0.0, value_parser = super::cli::delay_ms)]
     pub delay_ms: f64,
     /// Write every frame sent and received to this tlog.
     #[arg(long)]
     pub tlog: Option<PathBuf>,
-    /// Stop after this much vehicle time (s).
-    #[arg(long)]
+    /// Stop after this much vehicle time (s), 0 to 1e7.
+    #[arg(long, value_parser = super::cli::duration_s)]
     pub duration_s: Option<f64>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -98,9 +98,6 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         Some(e) => e,
         None => scn.links.gcs.parse().context("links.gcs")?,
     };
-    if !(a.speed.is_finite() && a.speed > 0.0 && a.delay_ms.is_finite() && a.delay_ms >= 0.0) {
-        anyhow::bail!("--speed must be > 0 and --delay-ms >= 0");
-    }
     let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let opts = SitlOptions {
         lockstep: a.lockstep,

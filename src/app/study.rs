@@ -13,7 +13,8 @@ pub struct StabilityArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Spin rates (rad/s) for the sweep; each is made the steady spin by scaling Fo_z.
-    #[arg(long, value_delimiter = ',', default_value = "3,4,5,5.5,6,7,8,10,12")]
+    #[arg(long, value_delimiter = ',', default_value = "3,4,5,5.5,6,7,8,10,12",
+          value_parser = super::cli::spin_rad_s)]
     pub spins: Vec<f64>,
     /// Skip the nonlinear hover.
     #[arg(long)]

@@ -156,17 +156,17 @@ fn fraction(key: &str, v: f64) -> Result<(), KeyError> {
 
 impl Validate for DetectorConfig {
     fn validate(&self) -> Result<(), KeyError> {
-        positive("motor_time_constant_s", self.motor_time_constant_s)?;
-        positive("telemetry_timeout_s", self.telemetry_timeout_s)?;
-        non_negative("flag.persistence_s", self.flag.persistence_s)?;
+        crate::config::positive_duration("motor_time_constant_s", self.motor_time_constant_s)?;
+        crate::config::positive_duration("telemetry_timeout_s", self.telemetry_timeout_s)?;
+        crate::config::duration("flag.persistence_s", self.flag.persistence_s)?;
         non_negative("flag.min_command_rad_s", self.flag.min_command_rad_s)?;
         if self.flag.mask == 0 {
             return Err(KeyError::new("flag.mask", "must select at least one bit"));
         }
-        non_negative("rpm.persistence_s", self.rpm.persistence_s)?;
+        crate::config::duration("rpm.persistence_s", self.rpm.persistence_s)?;
         fraction("rpm.ratio", self.rpm.ratio)?;
         positive("rpm.min_command_rad_s", self.rpm.min_command_rad_s)?;
-        non_negative("current.persistence_s", self.current.persistence_s)?;
+        crate::config::duration("current.persistence_s", self.current.persistence_s)?;
         fraction("current.load_fraction", self.current.load_fraction)?;
         positive(
             "current.min_load_current_a",

@@ -208,11 +208,11 @@ pub struct LandingLimits {
 impl Validate for LandingLimits {
     fn validate(&self) -> Result<(), KeyError> {
         positive("max_horizontal_accel_m_s2", self.max_horizontal_accel_m_s2)?;
-        positive("max_vertical_speed_m_s", self.max_vertical_speed_m_s)?;
+        crate::config::speed("max_vertical_speed_m_s", self.max_vertical_speed_m_s)?;
         positive("approach_height_m", self.approach_height_m)?;
-        positive("descent_speed_m_s", self.descent_speed_m_s)?;
-        positive("descent_blend_s", self.descent_blend_s)?;
-        positive("min_duration_s", self.min_duration_s)
+        crate::config::speed("descent_speed_m_s", self.descent_speed_m_s)?;
+        crate::config::positive_duration("descent_blend_s", self.descent_blend_s)?;
+        crate::config::positive_duration("min_duration_s", self.min_duration_s)
     }
 }
 

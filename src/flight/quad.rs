@@ -50,7 +50,7 @@ impl Validate for QuadGains {
         if self.max_tilt_deg >= 90.0 {
             return Err(KeyError::new("max_tilt_deg", "must be below 90"));
         }
-        positive("max_speed_m_s", self.max_speed_m_s)?;
+        crate::config::speed("max_speed_m_s", self.max_speed_m_s)?;
         positive("max_accel_m_s2", self.max_accel_m_s2)?;
         positive("smoothing_omega_n_rad_s", self.smoothing_omega_n_rad_s)?;
         positive("max_yaw_rate_deg_s", self.max_yaw_rate_deg_s)?;

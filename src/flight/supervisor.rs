@@ -132,12 +132,18 @@ impl Validate for SupervisorConfig {
             "touchdown.max_vertical_speed_m_s",
             self.touchdown.max_vertical_speed_m_s,
         )?;
-        positive("touchdown.hold_s", self.touchdown.hold_s)?;
+        crate::config::positive_duration("touchdown.hold_s", self.touchdown.hold_s)?;
         positive("touchdown.progress_m", self.touchdown.progress_m)?;
         positive("terminate_tilt_deg", self.terminate_tilt_deg)?;
         crate::config::non_negative("pid_engage_spin_rad_s", self.pid_engage_spin_rad_s)?;
-        crate::config::non_negative("delay_compensation_ms", self.delay_compensation_ms)?;
-        positive("stale.report_after_s", self.stale.report_after_s)?;
+        crate::config::in_range(
+            "delay_compensation_ms",
+            self.delay_compensation_ms,
+            0.0,
+            crate::config::bounds::MAX_DELAY_S * 1e3,
+        )?;
+        crate::config::positive_duration("stale.report_after_s", self.stale.report_after_s)?;
+        crate::config::duration("stale.descend_after_s", self.stale.descend_after_s)?;
         if self.stale.descend_after_s <= self.stale.report_after_s {
             return Err(KeyError::new(
                 "stale.descend_after_s",
@@ -157,7 +163,10 @@ impl Validate for SupervisorConfig {
             }
             for (i, l) in s.legs.iter().enumerate() {
                 crate::config::finite(&format!("start.legs[{i}].to_m"), &l.to_m)?;
-                positive(&format!("start.legs[{i}].duration_s"), l.duration_s)?;
+                crate::config::positive_duration(
+                    &format!("start.legs[{i}].duration_s"),
+                    l.duration_s,
+                )?;
             }
         }
         Ok(())

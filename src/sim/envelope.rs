@@ -36,9 +36,11 @@ impl Validate for Grid {
         all_non_negative("spins_rad_s", &self.spins_rad_s)?;
         all_non_negative("rates_rad_s", &self.rates_rad_s)?;
         all_non_negative("tilts_deg", &self.tilts_deg)?;
-        all_non_negative("speeds_m_s", &self.speeds_m_s)?;
+        for &v in &self.speeds_m_s {
+            crate::config::in_range("speeds_m_s", v, 0.0, crate::config::bounds::MAX_SPEED)?;
+        }
         positive("settle_tilt_deg", self.settle_tilt_deg)?;
-        positive("settle_within_s", self.settle_within_s)?;
+        crate::config::positive_duration("settle_within_s", self.settle_within_s)?;
         positive("landing_tolerance_m", self.landing_tolerance_m)
     }
 }

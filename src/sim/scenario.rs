@@ -55,10 +55,19 @@ impl Rates {
 
 impl Validate for Rates {
     fn validate(&self) -> Result<(), KeyError> {
-        if self.plant_hz == 0 {
-            return Err(KeyError::new("plant_hz", "must be > 0"));
-        }
-        if self.control_hz == 0 || !self.plant_hz.is_multiple_of(self.control_hz) {
+        crate::config::int_in_range(
+            "plant_hz",
+            self.plant_hz.into(),
+            1,
+            crate::config::bounds::MAX_PLANT_HZ,
+        )?;
+        crate::config::int_in_range(
+            "control_hz",
+            self.control_hz.into(),
+            1,
+            crate::config::bounds::MAX_CONTROL_HZ,
+        )?;
+        if !self.plant_hz.is_multiple_of(self.control_hz) {
             return Err(KeyError::new(
                 "control_hz",
                 format!(
@@ -166,7 +175,7 @@ impl Validate for ReferenceConfig {
             ReferenceConfig::Legs { legs } => {
                 for (i, l) in legs.iter().enumerate() {
                     finite(&format!("legs[{i}].to_m"), &l.to_m)?;
-                    positive(&format!("legs[{i}].duration_s"), l.duration_s)?;
+                    crate::config::positive_duration(&format!("legs[{i}].duration_s"), l.duration_s)?;
                 }
                 Ok(())
             }
@@ -202,7 +211,7 @@ impl Default for RunLimits {
 
 impl Validate for Scenario {
     fn validate(&self) -> Result<(), KeyError> {
-        positive("duration_s", self.duration_s)?;
+        crate::config::positive_duration("duration_s", self.duration_s)?;
         self.rates.validate().map_err(|e| e.within("rates"))?;
         if Pair::surviving(self.failed_motor).is_none() {
             return Err(KeyError::new(

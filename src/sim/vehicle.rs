@@ -1,7 +1,7 @@
 //! The simulated vehicle behind `birotor sitl`: the plant stepped one control period at a time
 //! under a held command, scheduled and injected failures, the ESC model, touchdown. No I/O.
 use super::scenario::{Initial, Rates};
-use crate::config::{non_negative, ConfigError, KeyError, Validate};
+use crate::config::{ConfigError, KeyError, Validate};
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
@@ -91,14 +91,14 @@ impl Validate for SitlScenario {
     fn validate(&self) -> Result<(), KeyError> {
         self.rates.validate().map_err(|e| e.within("rates"))?;
         self.initial.validate().map_err(|e| e.within("initial"))?;
-        crate::config::positive("telemetry.gcs_state_hz", self.telemetry.gcs_state_hz)?;
-        crate::config::positive("telemetry.gcs_esc_hz", self.telemetry.gcs_esc_hz)?;
-        crate::config::positive("telemetry.esc_info_hz", self.telemetry.esc_info_hz)?;
+        crate::config::frequency("telemetry.gcs_state_hz", self.telemetry.gcs_state_hz)?;
+        crate::config::frequency("telemetry.gcs_esc_hz", self.telemetry.gcs_esc_hz)?;
+        crate::config::frequency("telemetry.esc_info_hz", self.telemetry.esc_info_hz)?;
         if self.failed_motors.iter().any(|m| !(1..=4).contains(m)) {
             return Err(KeyError::new("failed_motors", "motors are numbered 1-4"));
         }
         for (i, f) in self.failures.iter().enumerate() {
-            non_negative(&format!("failures[{i}].t_s"), f.t_s)?;
+            crate::config::duration(&format!("failures[{i}].t_s"), f.t_s)?;
             if !(1..=4).contains(&f.motor) {
                 return Err(KeyError::new(
                     format!("failures[{i}].motor"),
