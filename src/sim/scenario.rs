@@ -175,7 +175,10 @@ impl Validate for ReferenceConfig {
             ReferenceConfig::Legs { legs } => {
                 for (i, l) in legs.iter().enumerate() {
                     finite(&format!("legs[{i}].to_m"), &l.to_m)?;
-                    crate::config::positive_duration(&format!("legs[{i}].duration_s"), l.duration_s)?;
+                    crate::config::positive_duration(
+                        &format!("legs[{i}].duration_s"),
+                        l.duration_s,
+                    )?;
                 }
                 Ok(())
             }
