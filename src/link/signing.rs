@@ -184,7 +184,7 @@ impl Signer {
     pub fn sign(&mut self, frame: &mut [u8], link_id: u8, now: u64) {
         let ts = self.next_timestamp(now);
         let n = frame.len();
-        if n < SIGNATURE_LEN || n > mavlink::consts::MAX_FRAME_SIZE {
+        if !(SIGNATURE_LEN..=mavlink::consts::MAX_FRAME_SIZE).contains(&n) {
             return;
         }
         let trailer = n - SIGNATURE_LEN;
