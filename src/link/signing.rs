@@ -535,6 +535,33 @@ mod tests {
         assert_eq!(v.verify(&d, NOW), Verdict::Replay);
     }
 
+    /// Arbitrary bytes (claimed signed, any flags, any length) never panic and never verify.
+    #[test]
+    fn random_frames_never_verify() {
+        let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut v = Verifier::new(key(), 4);
+        let mut buf = Vec::new();
+        for _ in 0..100_000 {
+            let n = (next() % 300) as usize;
+            buf.clear();
+            buf.extend((0..n).map(|_| next() as u8));
+            if n > 3 {
+                buf[0] = mavlink::MAV_STX_V2;
+                buf[2] |= 0x01;
+            }
+            let verdict = v.verify(&buf, NOW);
+            assert_ne!(verdict, Verdict::Valid);
+            assert_ne!(verdict, Verdict::Replay);
+        }
+        assert_eq!(v.streams(), 0);
+    }
+
     #[test]
     fn stripped_for_the_tlog() {
         let mut f = Framer::new(1, 191);
