@@ -7,6 +7,11 @@
 //! 4. Heap allocations per control tick in steady state (a counting allocator).
 //! 5. The largest transport delay each law still lands with (lockstep demo runs).
 //! 6. The daemon's resident memory as a separate process.
+//! 7. MAVLink 2 signing: sign and verify of one ODOMETRY frame, and the case study of 1. with both
+//!    programs signing and checking every frame.
+//!
+//! `cargo bench --bench wire -- NAME…` runs only the named sections (case_study, latency,
+//! round_trip, delay, memory, signing).
 use birotor::app::daemon::{self, DaemonOptions};
 use birotor::app::daemon_config::DaemonConfig;
 use birotor::app::sitl::{self, SitlOptions};
@@ -349,10 +354,118 @@ fn resident_memory() {
 }
 
 fn main() {
-    // `cargo bench` passes --bench; nothing else to parse.
-    case_study_over_udp();
-    daemon_latency_and_allocations();
-    loopback_round_trip();
-    largest_delay();
-    resident_memory();
+    // `cargo bench` passes --bench; other words name the sections to run (default: all).
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let run = |name: &str| only.is_empty() || only.iter().any(|o| o == name);
+    if run("case_study") {
+        case_study_over_udp();
+    }
+    if run("latency") {
+        daemon_latency_and_allocations();
+    }
+    if run("round_trip") {
+        loopback_round_trip();
+    }
+    if run("delay") {
+        largest_delay();
+    }
+    if run("memory") {
+        resident_memory();
+    }
+    if run("signing") {
+        signing_cost();
+    }
+}
+
+fn signing_cost() {
+    use birotor::link::signing::{Signer, Verdict, Verifier};
+    use birotor::link::SigningKey;
+    let key = SigningKey::new([0x5a; 32]);
+    let scn = SitlScenario::load(Path::new("config/sitl-hover.toml"), &[]).expect("scenario");
+    let veh = SimVehicle::new(&scn);
+    let msg = MavMessage::ODOMETRY(odometry_from_state(0, veh.state()));
+    let mut framer = Framer::new(1, 1);
+    let mut signer = Signer::new(key.clone());
+    let verifier = Verifier::new(key.clone(), 64);
+    let mut out = Vec::with_capacity(300);
+    let n = 100_000u64;
+    let now = 378_000_000_000;
+    // Interleaved, best of 5: the machine is shared, the minimum is the cost.
+    let (mut sign_ns, mut plain_ns) = (f64::INFINITY, f64::INFINITY);
+    let mut ts = now;
+    for _ in 0..5 {
+        let t0 = Instant::now();
+        for _ in 0..n {
+            framer.encode(&msg, &mut out);
+            std::hint::black_box(&out);
+        }
+        plain_ns = plain_ns.min(t0.elapsed().as_nanos() as f64 / n as f64);
+        let t0 = Instant::now();
+        for _ in 0..n {
+            ts += 1;
+            framer.encode_signed(&msg, &mut out, &mut signer, 0, ts);
+            std::hint::black_box(&out);
+        }
+        sign_ns = sign_ns.min(t0.elapsed().as_nanos() as f64 / n as f64);
+    }
+    let signed_len = out.len();
+    let frames: Vec<Vec<u8>> = (0..10_000u64)
+        .map(|i| {
+            let mut o = Vec::new();
+            framer.encode_signed(&msg, &mut o, &mut signer, 0, ts + 1 + i);
+            o
+        })
+        .collect();
+    let mut verify_ns = f64::INFINITY;
+    for _ in 0..5 {
+        // A fresh table each time, so every frame is new on its stream.
+        let mut v = verifier.clone();
+        let t0 = Instant::now();
+        let mut valid = 0u64;
+        for f in &frames {
+            valid += u64::from(v.verify(f, now) == Verdict::Valid);
+        }
+        verify_ns = verify_ns.min(t0.elapsed().as_nanos() as f64 / frames.len() as f64);
+        assert_eq!(valid, frames.len() as u64);
+    }
+    println!(
+        "signing, ODOMETRY frame ({signed_len} bytes signed), best of 5: encode {plain_ns:.0} ns, \
+         encode+sign {sign_ns:.0} ns, verify {verify_ns:.0} ns"
+    );
+
+    let rt = rt();
+    let mut walls = [Vec::new(), Vec::new()];
+    for _ in 0..7 {
+        for (signed, w) in walls.iter_mut().enumerate() {
+            let scn = SitlScenario::load(Path::new("config/sitl-case-study.toml"), &[])
+                .expect("scenario");
+            let mut cfg =
+                DaemonConfig::load(Path::new("config/daemon-case-study.toml"), &[]).expect("cfg");
+            cfg.supervisor.law = LawKind::Pid;
+            let k = (signed == 1).then(|| key.clone());
+            let mut sopts = lockstep(30.0);
+            sopts.signing_key = k.clone();
+            let dopts = DaemonOptions {
+                lockstep: true,
+                signing_key: k,
+                ..Default::default()
+            };
+            let (wall, d, _) = rt.block_on(fly(scn, cfg, sopts, dopts));
+            assert!(d.steps.is_empty());
+            w.push(wall);
+        }
+    }
+    for w in walls.iter_mut() {
+        w.sort_by(f64::total_cmp);
+    }
+    let (plain, signed) = (walls[0][3], walls[1][3]);
+    println!(
+        "case study 30 s over UDP, lockstep, median of 7: unsigned {:.1} ms, signed {:.1} ms ({:+.0} %)",
+        plain * 1e3,
+        signed * 1e3,
+        (signed / plain - 1.0) * 100.0
+    );
 }
