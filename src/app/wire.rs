@@ -288,3 +288,133 @@ pub async fn shutdown_signal() {
         let _ = tokio::signal::ctrl_c().await;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::dialect::{HEARTBEAT_DATA, SETUP_SIGNING_DATA};
+
+    fn key() -> SigningKey {
+        SigningKey::new([0x42; 32])
+    }
+
+    fn now() -> u64 {
+        timestamp_from_unix_us(unix_us())
+    }
+
+    fn heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())
+    }
+
+    /// Frames from the ground station (255/190): signed with `key`, or not.
+    struct Peer {
+        framer: Framer,
+        signer: Signer,
+    }
+
+    impl Peer {
+        fn new(key: SigningKey) -> Self {
+            Self {
+                framer: Framer::new(255, 190),
+                signer: Signer::new(key),
+            }
+        }
+        fn signed(&mut self, msg: &MavMessage) -> Vec<u8> {
+            let mut out = Vec::new();
+            self.framer
+                .encode_signed(msg, &mut out, &mut self.signer, 0, now());
+            out
+        }
+        fn unsigned(&mut self, msg: &MavMessage) -> Vec<u8> {
+            let mut out = Vec::new();
+            self.framer.encode(msg, &mut out);
+            out
+        }
+    }
+
+    fn accepted(w: &mut Wire, link: LinkName, d: &[u8]) -> usize {
+        let mut c = DecodeCounters::default();
+        let mut out = Vec::new();
+        w.receive(link, d, &mut c, &mut out);
+        assert_eq!(c.frames_ok, 1, "the frame decodes");
+        out.len()
+    }
+
+    #[test]
+    fn with_a_key_only_fresh_correctly_signed_frames_pass() {
+        let cfg = SigningConfig::default();
+        let mut w = Wire::new(1, 191, None, Some((key(), &cfg))).unwrap();
+        let mut gcs = Peer::new(key());
+        let good = gcs.signed(&heartbeat());
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &good), 1);
+        // Unsigned: refused on both links (no link allowed by default).
+        let plain = gcs.unsigned(&heartbeat());
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &plain), 0);
+        assert_eq!(accepted(&mut w, LinkName::Vehicle, &plain), 0);
+        // Badly signed: last byte of the signature.
+        let mut bad = gcs.signed(&heartbeat());
+        let n = bad.len();
+        bad[n - 1] ^= 0xff;
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &bad), 0);
+        // Replayed.
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &good), 0);
+        // Another key.
+        let mut intruder = Peer::new(SigningKey::new([1; 32]));
+        let forged = intruder.signed(&heartbeat());
+        assert_eq!(accepted(&mut w, LinkName::Vehicle, &forged), 0);
+        // SETUP_SIGNING, even correctly signed, is refused.
+        let setup = gcs.signed(&MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA::default()));
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &setup), 0);
+        // And a fresh signed frame still passes after all that.
+        let next = gcs.signed(&heartbeat());
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &next), 1);
+        let c = w.signing_counters();
+        assert_eq!(
+            (c.sig_ok, c.sig_unsig, c.sig_bad, c.sig_replay, c.sig_setup),
+            (2, 2, 2, 1, 1),
+            "{c:?}"
+        );
+        assert_eq!(c.rejected(), 6);
+    }
+
+    #[test]
+    fn unsigned_frames_only_on_the_links_named() {
+        let cfg = SigningConfig {
+            allow_unsigned_links: vec![LinkName::Vehicle],
+            ..Default::default()
+        };
+        let mut w = Wire::new(1, 191, None, Some((key(), &cfg))).unwrap();
+        let mut peer = Peer::new(key());
+        let plain = peer.unsigned(&heartbeat());
+        assert_eq!(accepted(&mut w, LinkName::Vehicle, &plain), 1);
+        assert_eq!(accepted(&mut w, LinkName::Gcs, &plain), 0);
+        // A bad signature is still refused on the allowed link.
+        let mut bad = peer.signed(&heartbeat());
+        bad[12] ^= 1;
+        let n = bad.len();
+        // (Keep the CRC right, so it is the signature that fails.)
+        let crc = mavlink::calculate_crc(&bad[1..n - 15], MavMessage::extra_crc(0));
+        bad[n - 15..n - 13].copy_from_slice(&crc.to_le_bytes());
+        assert_eq!(accepted(&mut w, LinkName::Vehicle, &bad), 0);
+        let c = w.signing_counters();
+        assert_eq!((c.sig_unsig, c.sig_bad), (1, 1), "{c:?}");
+    }
+
+    #[test]
+    fn without_a_key_nothing_is_checked_but_setup_signing_is_refused() {
+        let mut w = Wire::new(1, 191, None, None).unwrap();
+        let mut peer = Peer::new(key());
+        assert_eq!(
+            accepted(&mut w, LinkName::Gcs, &peer.unsigned(&heartbeat())),
+            1
+        );
+        assert_eq!(
+            accepted(&mut w, LinkName::Gcs, &peer.signed(&heartbeat())),
+            1
+        );
+        let setup = peer.unsigned(&MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA::default()));
+        assert_eq!(accepted(&mut w, LinkName::Vehicle, &setup), 0);
+        assert_eq!(w.signing_counters().sig_setup, 1);
+        assert_eq!(w.signing_counters().rejected(), 1);
+    }
+}
