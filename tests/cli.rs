@@ -233,6 +233,11 @@ fn config_files_must_be_small_regular_files() {
         refused(&[program, flag, f], "not a regular file");
         refused(&[program, flag, b], "byte limit");
     }
+    // Included files obey the same rules.
+    refused(
+        &["daemon", "--set", "laws.file=\"/dev/urandom\""],
+        "/dev/urandom: not a regular file",
+    );
 }
 
 #[test]

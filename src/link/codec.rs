@@ -561,6 +561,13 @@ mod tests {
         collect(&flg, &mut c);
         assert_eq!(c.bad_flags, 1);
 
+        // IFLAG_SYSID32 (the `mavlink` crate's, not in the MAVLink 2 specification): unknown too.
+        let mut flg = good.clone();
+        flg[2] = mavlink::consts::v2::IFLAG_SYSID32;
+        let mut c = DecodeCounters::default();
+        collect(&flg, &mut c);
+        assert_eq!((c.bad_flags, c.frames_ok), (1, 0));
+
         // Valid CRC but an enum out of range: invalid payload, whole frame skipped.
         let mut inv = good.clone();
         inv[HEADER_V2 + 5] = 200; // MAV_AUTOPILOT
