@@ -4,14 +4,14 @@
 //! of the daemon's counters (nothing goes silently).
 use birotor::app::daemon::{Node, Outbox};
 use birotor::app::daemon_config::DaemonConfig;
-use birotor::app::wire::{LinkId, Wire};
+use birotor::app::wire::Wire;
 use birotor::flight::state::State;
 use birotor::link::convert::{esc_info_message, esc_status_message, odometry_from_state};
 use birotor::link::dialect::{
     MavCmd, MavFrame, PositionTargetTypemask, COMMAND_LONG_DATA, ESC_TELEMETRY_1_TO_4_DATA,
     LOCAL_POSITION_NED_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use birotor::link::{Framer, MavMessage};
+use birotor::link::{Framer, LinkName, MavMessage};
 use mavlink::Message;
 use nalgebra::Vector3;
 use std::net::SocketAddr;
@@ -137,7 +137,7 @@ fn mutate(rng: &mut Rng, frame: &mut Vec<u8>) {
 fn a_million_mutated_frames_never_panic_and_every_decoded_frame_is_counted() {
     let cfg = DaemonConfig::load(Path::new("config/daemon.toml"), &[]).expect("daemon.toml");
     let mut node = Node::new(cfg, true, false);
-    let mut wire = Wire::new(1, 191, None).expect("wire");
+    let mut wire = Wire::new(1, 191, None, None).expect("wire");
     let mut out = Outbox::with_capacity(64);
     let vehicle: SocketAddr = "127.0.0.1:14541".parse().expect("addr");
     let gcs: SocketAddr = "127.0.0.1:14550".parse().expect("addr");
@@ -152,7 +152,7 @@ fn a_million_mutated_frames_never_panic_and_every_decoded_frame_is_counted() {
     for _ in 0..100 {
         t_us += 10_000;
         vehicle_framer.encode(&hover(t_us), &mut buf);
-        node.on_datagram(LinkId::Vehicle, vehicle, &buf, start, &mut wire, &mut out);
+        node.on_datagram(LinkName::Vehicle, vehicle, &buf, start, &mut wire, &mut out);
         out.clear();
     }
     assert_eq!(node.vehicle_peer(), Some(vehicle));
@@ -176,9 +176,9 @@ fn a_million_mutated_frames_never_panic_and_every_decoded_frame_is_counted() {
         bytes += buf.len() as u64;
         empty += u64::from(buf.is_empty());
         let (link, from) = if to_gcs {
-            (LinkId::Gcs, gcs)
+            (LinkName::Gcs, gcs)
         } else {
-            (LinkId::Vehicle, vehicle)
+            (LinkName::Vehicle, vehicle)
         };
         node.on_datagram(link, from, &buf, now, &mut wire, &mut out);
         if i % 10 == 0 {

@@ -6,10 +6,10 @@ mod node;
 pub use node::{Counters, DaemonReport, Dest, Node, Outbox, Step};
 
 use super::daemon_config::DaemonConfig;
-use super::wire::{shutdown_signal, LinkId, Wire};
+use super::wire::{shutdown_signal, Wire};
 use crate::flight::law::LawKind;
 use crate::flight::supervisor::Mode;
-use crate::link::{Endpoint, UdpLink, RECV_BUFFER_LEN};
+use crate::link::{Endpoint, LinkName, SigningKey, UdpLink, RECV_BUFFER_LEN};
 use anyhow::Context;
 use clap::Args;
 use std::future::Future;
@@ -39,12 +39,19 @@ pub struct DaemonArgs {
     pub tlog: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// MAVLink 2 signing key: a file holding the 32-byte secret as 64 hex digits. With it,
+    /// everything sent is signed and unsigned, badly signed or replayed frames are dropped
+    /// (except unsigned ones on the links `signing.allow_unsigned_links` names).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Default)]
 pub struct DaemonOptions {
     pub lockstep: bool,
     pub tlog: Option<PathBuf>,
+    /// Sign and check every frame (policy: the configuration's `[signing]`).
+    pub signing_key: Option<SigningKey>,
     /// Keep each step's state, reference and command in the report (the demo draws them).
     pub record: bool,
     /// Keep receive-to-send times (the bench reads them).
@@ -64,9 +71,11 @@ pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
         Some(e) => e,
         None => cfg.link.gcs.parse().context("link.gcs")?,
     };
+    let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let opts = DaemonOptions {
         lockstep: a.lockstep,
         tlog: a.tlog,
+        signing_key,
         ..Default::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -98,7 +107,8 @@ pub async fn run(
     stop: impl Future<Output = ()>,
 ) -> anyhow::Result<DaemonReport> {
     let id = cfg.identity;
-    let mut wire = Wire::new(id.system_id, id.component_id, opts.tlog.as_deref())
+    let signing = opts.signing_key.clone().map(|k| (k, &cfg.signing));
+    let mut wire = Wire::new(id.system_id, id.component_id, opts.tlog.as_deref(), signing)
         .context("creating the tlog")?;
     let hz = |f: f64| Duration::from_secs_f64(1.0 / f);
     let mut heartbeat = interval(hz(cfg.rates.heartbeat_hz));
@@ -121,27 +131,30 @@ pub async fn run(
             _ = &mut stop => break,
             r = vehicle.recv(&mut vbuf) => match r {
                 Ok((n, from)) => node.on_datagram(
-                    LinkId::Vehicle, from, &vbuf[..n], t0.into_std(), &mut wire, &mut out,
+                    LinkName::Vehicle, from, &vbuf[..n], t0.into_std(), &mut wire, &mut out,
                 ),
                 Err(e) => tracing::debug!("vehicle recv: {e}"),
             },
             r = gcs.recv(&mut gbuf) => match r {
                 Ok((n, from)) => node.on_datagram(
-                    LinkId::Gcs, from, &gbuf[..n], t0.into_std(), &mut wire, &mut out,
+                    LinkName::Gcs, from, &gbuf[..n], t0.into_std(), &mut wire, &mut out,
                 ),
                 Err(e) => tracing::debug!("gcs recv: {e}"),
             },
             _ = heartbeat.tick() => node.heartbeat(&mut out),
             _ = status.tick() => node.actuator_status(&mut out),
-            _ = counters.tick() => node.send_counters(&mut out),
+            _ = counters.tick() => {
+                node.send_counters(&mut out);
+                node.send_signing_counters(&wire.signing_counters(), &mut out);
+            }
             _ = control.tick() => node.tick(Instant::now().into_std(), &mut out),
         }
         for (dest, msg) in &out.items {
             match *dest {
-                Dest::Link(LinkId::Vehicle) => wire.send(&vehicle, msg).await,
-                Dest::Link(LinkId::Gcs) => wire.send(&gcs, msg).await,
-                Dest::To(LinkId::Vehicle, a) => wire.send_to(&vehicle, a, msg).await,
-                Dest::To(LinkId::Gcs, a) => wire.send_to(&gcs, a, msg).await,
+                Dest::Link(LinkName::Vehicle) => wire.send(&vehicle, msg).await,
+                Dest::Link(LinkName::Gcs) => wire.send(&gcs, msg).await,
+                Dest::To(LinkName::Vehicle, a) => wire.send_to(&vehicle, a, msg).await,
+                Dest::To(LinkName::Gcs, a) => wire.send_to(&gcs, a, msg).await,
             }
         }
         if opts.latencies && out.actuated && latencies.len() < latencies.capacity() {
@@ -157,7 +170,7 @@ pub async fn run(
         wire.maybe_flush();
     }
     wire.flush();
-    let line = node.counter_line();
+    let line = node.counter_line() + &signing_line(&wire);
     if line.is_empty() {
         tracing::info!("daemon counters: all zero");
     } else {
@@ -166,4 +179,14 @@ pub async fn run(
     let mut report = node.finish();
     report.latencies_ns = latencies;
     Ok(report)
+}
+
+fn signing_line(wire: &Wire) -> String {
+    let mut s = String::new();
+    for (name, v) in wire.signing_counters().named() {
+        if v > 0 {
+            s.push_str(&format!(" {name}={v}"));
+        }
+    }
+    s
 }

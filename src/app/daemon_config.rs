@@ -1,11 +1,12 @@
 //! The daemon's configuration file (`config/daemon.toml`).
-use crate::config::{positive, ConfigError, KeyError, Validate};
+use crate::config::{bounds, frequency, int_in_range, positive, ConfigError, KeyError, Validate};
 use crate::flight::clock::ClockConfig;
 use crate::flight::detector::DetectorConfig;
 use crate::flight::law::LawsConfig;
 use crate::flight::quad::QuadGains;
 use crate::flight::supervisor::{Supervisor, SupervisorConfig};
 use crate::flight::vehicle::Vehicle;
+use crate::link::SigningConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -26,6 +27,9 @@ pub struct DaemonConfig {
     pub quad: QuadGains,
     pub detector: DetectorConfig,
     pub supervisor: SupervisorConfig,
+    /// MAVLink 2 signing policy, used with `--signing-key`.
+    #[serde(default)]
+    pub signing: SigningConfig,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -97,12 +101,23 @@ pub struct DaemonRates {
 
 impl Validate for DaemonConfig {
     fn validate(&self) -> Result<(), KeyError> {
-        if self.rates.control_hz == 0 {
-            return Err(KeyError::new("rates.control_hz", "must be > 0"));
-        }
-        positive("rates.actuator_status_hz", self.rates.actuator_status_hz)?;
-        positive("rates.heartbeat_hz", self.rates.heartbeat_hz)?;
-        positive("rates.counters_hz", self.rates.counters_hz)?;
+        int_in_range(
+            "rates.control_hz",
+            self.rates.control_hz.into(),
+            1,
+            bounds::MAX_CONTROL_HZ,
+        )?;
+        frequency("rates.actuator_status_hz", self.rates.actuator_status_hz)?;
+        frequency("rates.heartbeat_hz", self.rates.heartbeat_hz)?;
+        frequency("rates.counters_hz", self.rates.counters_hz)?;
+        self.vehicle.validate().map_err(|e| e.within("vehicle"))?;
+        self.laws.validate().map_err(|e| e.within("laws"))?;
+        self.quad.validate().map_err(|e| e.within("quad"))?;
+        self.detector.validate().map_err(|e| e.within("detector"))?;
+        self.signing.validate().map_err(|e| e.within("signing"))?;
+        self.supervisor
+            .validate()
+            .map_err(|e| e.within("supervisor"))?;
         self.clock.validate().map_err(|e| e.within("clock"))?;
         let stale = &self.supervisor.stale;
         if !(self.link.vehicle_release_s.is_finite()
@@ -129,13 +144,7 @@ impl Validate for DaemonConfig {
                 "must be finite and above geofence.min_altitude_m",
             ));
         }
-        self.vehicle.validate().map_err(|e| e.within("vehicle"))?;
-        self.laws.validate().map_err(|e| e.within("laws"))?;
-        self.quad.validate().map_err(|e| e.within("quad"))?;
-        self.detector.validate().map_err(|e| e.within("detector"))?;
-        self.supervisor
-            .validate()
-            .map_err(|e| e.within("supervisor"))
+        Ok(())
     }
 }
 

@@ -6,7 +6,7 @@ use super::daemon_config::DaemonConfig;
 use super::sitl::{self, SitlOptions, SitlReport};
 use crate::flight::law::LawKind;
 use crate::flight::supervisor::Mode;
-use crate::link::{Endpoint, UdpLink};
+use crate::link::{Endpoint, SigningKey, UdpLink};
 use crate::sim::plot::{draw_all, RunSeries};
 use crate::sim::vehicle::{FailureKind, ScheduledFailure, SitlScenario, VehicleEvent};
 use anyhow::Context;
@@ -35,16 +35,16 @@ pub struct DemoArgs {
     /// The birotor law (default: the daemon configuration's).
     #[arg(long)]
     pub law: Option<LawKind>,
-    /// The motor that fails.
-    #[arg(long, default_value_t = 2)]
+    /// The motor that fails (1-4).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=4))]
     pub motor: u8,
     #[arg(long, value_enum, default_value = "off")]
     pub failure: Failure,
-    /// Transport delay each way (ms).
-    #[arg(long, default_value_t = 0.0)]
+    /// Transport delay each way (ms), 0 to 10 000.
+    #[arg(long, default_value_t = 0.0, value_parser = super::cli::delay_ms)]
     pub delay_ms: f64,
-    /// Hover this long before the failure (s).
-    #[arg(long, default_value_t = 5.0)]
+    /// Hover this long before the failure (s), 0 to 1e7.
+    #[arg(long, default_value_t = 5.0, value_parser = super::cli::duration_s)]
     pub hover_s: f64,
     #[arg(long, default_value = "config/sitl-hover.toml")]
     pub scenario: PathBuf,
@@ -53,6 +53,9 @@ pub struct DemoArgs {
     /// Where the tlogs, figures and summary go.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    /// MAVLink 2 signing key file (64 hex digits) for both programs.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -72,9 +75,6 @@ pub struct Summary {
 }
 
 pub fn main(a: DemoArgs) -> anyhow::Result<()> {
-    if !(1..=4).contains(&a.motor) {
-        anyhow::bail!("--motor must be 1-4");
-    }
     let started = std::time::Instant::now();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -106,6 +106,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
     if cfg.supervisor.delay_compensation_ms == 0.0 {
         cfg.supervisor.delay_compensation_ms = 2.0 * a.delay_ms.max(0.0);
     }
+    let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let mut scn = SitlScenario::load(&a.scenario, &[])?;
     scn.failures = vec![ScheduledFailure {
         t_s: a.hover_s,
@@ -141,12 +142,14 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         duration_s: Some(a.hover_s + 120.0),
         tlog: Some(a.out.join("sitl.tlog")),
         record: true,
+        signing_key: signing_key.clone(),
     };
     let dopts = DaemonOptions {
         lockstep,
         tlog: Some(a.out.join("daemon.tlog")),
         record: true,
         latencies: false,
+        signing_key,
     };
     let landed = async move {
         while !matches!(*mode_rx.borrow(), Mode::Landed | Mode::Terminated) {

@@ -1,6 +1,6 @@
 //! `birotor sitl`: the simulated vehicle (system 1, component 1) on MAVLink over UDP. The
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
-use super::wire::{shutdown_signal, LinkId, Wire};
+use super::wire::{shutdown_signal, Wire};
 use crate::link::convert::{
     attitude_from_state, esc_info_message, esc_status_message, local_position_ned_from_state,
     odometry_from_state, speeds_from_actuators,
@@ -9,7 +9,9 @@ use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
     COMMAND_LONG_DATA, HEARTBEAT_DATA,
 };
-use crate::link::{DecodeCounters, Endpoint, MavHeader, MavMessage, UdpLink, RECV_BUFFER_LEN};
+use crate::link::{
+    DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
+};
 use crate::sim::vehicle::{SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
 use anyhow::Context;
 use clap::Args;
@@ -33,20 +35,25 @@ pub struct SitlArgs {
     /// Lockstep: wait for the controller's answer to each state (SPEC §8), as fast as it goes.
     #[arg(long)]
     pub lockstep: bool,
-    /// Real-time speed factor (ignored in lockstep).
-    #[arg(long, default_value_t = 1.0)]
+    /// Real-time speed factor (ignored in lockstep), 1e-3 to 1e4.
+    #[arg(long, default_value_t = 1.0, value_parser = super::cli::speed_factor)]
     pub speed: f64,
-    /// Transport delay each way (ms): actuators in and state out.
-    #[arg(long, default_value_t = 0.0)]
+    /// Transport delay each way (ms): actuators in and state out; 0 to 10 000.
+    #[arg(long, default_value_t = 0.0, value_parser = super::cli::delay_ms)]
     pub delay_ms: f64,
     /// Write every frame sent and received to this tlog.
     #[arg(long)]
     pub tlog: Option<PathBuf>,
-    /// Stop after this much vehicle time (s).
-    #[arg(long)]
+    /// Stop after this much vehicle time (s), 0 to 1e7.
+    #[arg(long, value_parser = super::cli::duration_s)]
     pub duration_s: Option<f64>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// MAVLink 2 signing key (64 hex digits in a file): sign everything, and obey (actuators,
+    /// failure injection) only correctly signed frames, except unsigned ones on the links the
+    /// scenario's `signing.allow_unsigned_links` names ("vehicle": the controller's link).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone)]
@@ -58,6 +65,8 @@ pub struct SitlOptions {
     pub tlog: Option<PathBuf>,
     /// Keep the trajectory in the report (the demo draws it).
     pub record: bool,
+    /// Sign and check every frame (policy: the scenario's `[signing]`).
+    pub signing_key: Option<SigningKey>,
 }
 
 /// One control period of the vehicle, for the demo's report.
@@ -91,9 +100,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         Some(e) => e,
         None => scn.links.gcs.parse().context("links.gcs")?,
     };
-    if !(a.speed.is_finite() && a.speed > 0.0 && a.delay_ms.is_finite() && a.delay_ms >= 0.0) {
-        anyhow::bail!("--speed must be > 0 and --delay-ms >= 0");
-    }
+    let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let opts = SitlOptions {
         lockstep: a.lockstep,
         speed: a.speed,
@@ -101,6 +108,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         duration_s: a.duration_s,
         tlog: a.tlog,
         record: false,
+        signing_key,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -154,7 +162,8 @@ pub async fn run(
     opts: SitlOptions,
     stop: impl Future<Output = ()>,
 ) -> anyhow::Result<SitlReport> {
-    let wire = Wire::new(1, 1, opts.tlog.as_deref()).context("creating the tlog")?;
+    let signing = opts.signing_key.clone().map(|k| (k, &scn.signing));
+    let wire = Wire::new(1, 1, opts.tlog.as_deref(), signing).context("creating the tlog")?;
     let veh = SimVehicle::new(&scn);
     let period = Duration::from_micros(veh.period_us());
     let mut s = Sitl {
@@ -204,7 +213,7 @@ pub async fn run(
             _ = &mut stop => break,
             r = s.link.recv(&mut buf) => match r {
                 Ok((n, from)) => {
-                    s.wire.receive(LinkId::Vehicle, &buf[..n], &mut s.decode, &mut msgs);
+                    s.wire.receive(LinkName::Vehicle, &buf[..n], &mut s.decode, &mut msgs);
                     let foreign = s.link.target().is_some_and(|t| t != from);
                     for (h, m) in msgs.drain(..) {
                         if foreign && matches!(m, MavMessage::HIL_ACTUATOR_CONTROLS(_)) {
@@ -221,7 +230,7 @@ pub async fn run(
             },
             r = recv_opt(s.gcs.as_ref(), &mut gbuf) => match r {
                 Ok((n, _)) => {
-                    s.wire.receive(LinkId::Gcs, &gbuf[..n], &mut s.decode, &mut msgs);
+                    s.wire.receive(LinkName::Gcs, &gbuf[..n], &mut s.decode, &mut msgs);
                     for (h, m) in msgs.drain(..) {
                         s.on_message(&h, &m, true).await;
                     }
@@ -522,6 +531,11 @@ impl Sitl {
                 self.wire
                     .named_int(g, t, "act_other", self.foreign_actuators)
                     .await;
+            }
+            if self.wire.signs() || self.wire.signing_counters().sig_setup > 0 {
+                for (name, v) in self.wire.signing_counters().named() {
+                    self.wire.named_int(g, t, name, v).await;
+                }
             }
         }
     }

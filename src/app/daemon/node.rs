@@ -4,7 +4,7 @@
 //! `flight::supervisor`. Every frame that arrives ends in exactly one counter (see [`Counters`]),
 //! so a fuzz test can check that nothing goes silently.
 use super::super::daemon_config::DaemonConfig;
-use super::super::wire::{LinkId, Wire};
+use super::super::wire::Wire;
 use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
 use crate::flight::detector::{EscFlags, EscSample, Telemetry};
 use crate::flight::law::LawKind;
@@ -20,7 +20,7 @@ use crate::link::dialect::{
     ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, HEARTBEAT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use crate::link::gcs::{command_ack, named_float, named_int, status_text};
-use crate::link::{DecodeCounters, MavHeader, MavMessage};
+use crate::link::{DecodeCounters, LinkName, MavHeader, MavMessage, SigningCounters};
 use nalgebra::Vector3;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -92,8 +92,8 @@ pub struct DaemonReport {
 /// peer), or one address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dest {
-    Link(LinkId),
-    To(LinkId, SocketAddr),
+    Link(LinkName),
+    To(LinkName, SocketAddr),
 }
 
 /// Messages to send, in order. Reused: after warm-up it does not allocate.
@@ -267,7 +267,7 @@ impl Node {
     /// `wire`, which keeps the tlog and the signature policy), then each frame.
     pub fn on_datagram(
         &mut self,
-        link: LinkId,
+        link: LinkName,
         from: SocketAddr,
         bytes: &[u8],
         now: Instant,
@@ -284,7 +284,7 @@ impl Node {
             }
             return;
         }
-        if link == LinkId::Vehicle && !self.admit(from, now) {
+        if link == LinkName::Vehicle && !self.admit(from, now) {
             self.counters.dg_foreign += 1;
             if loud(self.counters.dg_foreign) {
                 tracing::warn!(
@@ -303,8 +303,8 @@ impl Node {
         }
         for (h, m) in frames.drain(..) {
             match link {
-                LinkId::Vehicle => self.on_vehicle(&h, &m, from, now, out),
-                LinkId::Gcs => self.on_gcs(&h, &m, out),
+                LinkName::Vehicle => self.on_vehicle(&h, &m, from, now, out),
+                LinkName::Gcs => self.on_gcs(&h, &m, out),
             }
         }
         self.frames = frames; // keeps its capacity
@@ -344,8 +344,8 @@ impl Node {
 
     fn vehicle_dest(&self) -> Dest {
         match self.peer {
-            Some(p) => Dest::To(LinkId::Vehicle, p.addr),
-            None => Dest::Link(LinkId::Vehicle),
+            Some(p) => Dest::To(LinkName::Vehicle, p.addr),
+            None => Dest::Link(LinkName::Vehicle),
         }
     }
 
@@ -528,7 +528,7 @@ impl Node {
                 );
                 tracing::warn!("{text}");
                 out.push(
-                    Dest::Link(LinkId::Gcs),
+                    Dest::Link(LinkName::Gcs),
                     status_text(MavSeverity::MAV_SEVERITY_WARNING, &text),
                 );
                 core_us
@@ -579,7 +579,7 @@ impl Node {
         if self.stale > 0 {
             self.stale = 0;
             out.push(
-                Dest::Link(LinkId::Gcs),
+                Dest::Link(LinkName::Gcs),
                 status_text(MavSeverity::MAV_SEVERITY_NOTICE, "state back"),
             );
         }
@@ -630,7 +630,12 @@ impl Node {
                 } else if !self.cfg.gcs.systems.allows(h.system_id) {
                     self.refused_system(h);
                 } else {
-                    self.unsupported(c.command, c.target_component, Dest::Link(LinkId::Gcs), out);
+                    self.unsupported(
+                        c.command,
+                        c.target_component,
+                        Dest::Link(LinkName::Gcs),
+                        out,
+                    );
                 }
             }
             MavMessage::ODOMETRY(_)
@@ -712,7 +717,7 @@ impl Node {
 
     fn events(&mut self, ev: &Events, out: &mut Outbox) {
         for e in ev.iter().copied() {
-            let g = Dest::Link(LinkId::Gcs);
+            let g = Dest::Link(LinkName::Gcs);
             let t = self.vehicle_us;
             let text = |sev, s: &str| {
                 tracing::info!("status: {s}");
@@ -834,7 +839,7 @@ impl Node {
             self.stale = 1;
             self.counters.st_stale += 1;
             out.push(
-                Dest::Link(LinkId::Gcs),
+                Dest::Link(LinkName::Gcs),
                 status_text(
                     MavSeverity::MAV_SEVERITY_CRITICAL,
                     "state stale: hover thrust",
@@ -845,7 +850,7 @@ impl Node {
         if self.stale == 1 && stale_s >= s.descend_after_s {
             self.stale = 2;
             out.push(
-                Dest::Link(LinkId::Gcs),
+                Dest::Link(LinkName::Gcs),
                 status_text(
                     MavSeverity::MAV_SEVERITY_CRITICAL,
                     "state stale: slow descent",
@@ -881,7 +886,7 @@ impl Node {
             system_status: status,
             mavlink_version: 3,
         });
-        out.push(Dest::Link(LinkId::Gcs), hb.clone());
+        out.push(Dest::Link(LinkName::Gcs), hb.clone());
         out.push(self.vehicle_dest(), hb);
     }
 
@@ -891,7 +896,7 @@ impl Node {
         }
         let speeds = self.sup.last_command().speeds;
         out.push(
-            Dest::Link(LinkId::Gcs),
+            Dest::Link(LinkName::Gcs),
             MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(
                 self.vehicle_us,
                 &speeds,
@@ -947,7 +952,15 @@ impl Node {
     pub fn send_counters(&self, out: &mut Outbox) {
         let t = self.vehicle_us;
         for (name, v) in self.counter_list() {
-            out.push(Dest::Link(LinkId::Gcs), named_int(t, name, v));
+            out.push(Dest::Link(LinkName::Gcs), named_int(t, name, v));
+        }
+    }
+
+    /// The signing policy's counters (kept by the shell's `Wire`), when signing is in use.
+    pub fn send_signing_counters(&self, c: &SigningCounters, out: &mut Outbox) {
+        let t = self.vehicle_us;
+        for (name, v) in c.named() {
+            out.push(Dest::Link(LinkName::Gcs), named_int(t, name, v));
         }
     }
 
