@@ -1,120 +1,14 @@
 //! The mode logic flown over the plant without any network: nominal hover, failure, detection,
 //! birotor flight, landing. Plant at 1 kHz, supervisor and ESC telemetry at 100 Hz.
-use birotor::app::daemon_config::DaemonConfig;
-use birotor::flight::detector::{EscFlags, EscSample};
+#[path = "common/flight.rs"]
+mod flight;
+
 use birotor::flight::law::LawKind;
-use birotor::flight::plant::{MotorHealth, Plant};
+use birotor::flight::plant::MotorHealth;
 use birotor::flight::state::State;
-use birotor::flight::supervisor::{Event, Mode, Supervisor};
+use birotor::flight::supervisor::{Event, Mode};
+use flight::{config, delayed_landing, hover_start, Flight};
 use nalgebra::{UnitQuaternion, Vector3};
-use std::path::Path;
-
-struct Flight {
-    plant: Plant,
-    sup: Supervisor,
-    t_us: u64,
-    events: Vec<Event>,
-    fail_at_us: Option<u64>,
-    detected_us: Option<u64>,
-    landing: Option<Vector3<f64>>,
-    max_tilt_after_failure: f64,
-    min_z_after_failure: f64,
-    /// Round-trip transport delay in control periods: the command answering state k acts from
-    /// period k + delay.
-    delay: usize,
-    in_flight: std::collections::VecDeque<[f64; 4]>,
-}
-
-fn config(sets: &[&str]) -> DaemonConfig {
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    DaemonConfig::load(Path::new("config/daemon.toml"), &sets).expect("daemon.toml")
-}
-
-impl Flight {
-    fn new(cfg: &DaemonConfig, start: State) -> Self {
-        Self {
-            plant: Plant::new(cfg.vehicle.clone(), start, true),
-            sup: cfg.supervisor(),
-            t_us: 0,
-            events: Vec::new(),
-            fail_at_us: None,
-            detected_us: None,
-            landing: None,
-            max_tilt_after_failure: 0.0,
-            min_z_after_failure: f64::INFINITY,
-            delay: 0,
-            in_flight: std::collections::VecDeque::new(),
-        }
-    }
-
-    fn esc(&self) -> (EscSample, EscFlags) {
-        let h = self.plant.health();
-        let s = EscSample {
-            time_us: self.t_us,
-            speed_rad_s: *self.plant.rotor_speeds(),
-            current_a: [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
-        };
-        let f = EscFlags {
-            time_us: self.t_us,
-            failure_flags: [0, 1, 2, 3].map(|i| u16::from(h[i] == MotorHealth::Off)),
-            online: [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
-        };
-        (s, f)
-    }
-
-    fn tick(&mut self) {
-        let (s, f) = self.esc();
-        let mut evs: Vec<Event> = self.sup.on_esc(&s).iter().copied().collect();
-        evs.extend(self.sup.on_esc_flags(&f).iter().copied());
-        let state = *self.plant.state();
-        let (cmd, ev) = self.sup.step(self.t_us, &state);
-        evs.extend(ev.iter().copied());
-        for e in &evs {
-            match e {
-                Event::Failure { detection, .. } if self.detected_us.is_none() => {
-                    self.detected_us = Some(detection.time_us)
-                }
-                Event::Plan { landing } => self.landing = Some(*landing),
-                _ => {}
-            }
-        }
-        self.events.extend(evs);
-        if self.fail_at_us.is_some() {
-            self.max_tilt_after_failure = self.max_tilt_after_failure.max(state.tilt());
-            self.min_z_after_failure = self.min_z_after_failure.min(-state.position.z);
-        }
-        self.in_flight.push_back(cmd.speeds);
-        let applied = if self.in_flight.len() > self.delay {
-            self.in_flight.pop_front().unwrap_or(cmd.speeds)
-        } else {
-            self.in_flight[0]
-        };
-        for _ in 0..10 {
-            self.plant.step(&applied, 1e-3);
-        }
-        self.t_us += 10_000;
-    }
-
-    fn run_until(&mut self, t_s: f64) {
-        while (self.t_us as f64) < t_s * 1e6 {
-            self.tick();
-        }
-    }
-
-    fn fail(&mut self, motor: usize, how: MotorHealth) {
-        self.plant.set_health(motor - 1, how);
-        self.fail_at_us = Some(self.t_us);
-    }
-}
-
-fn hover_start(altitude: f64, velocity: Vector3<f64>) -> State {
-    State {
-        position: Vector3::new(0.0, 0.0, -altitude),
-        velocity,
-        attitude: UnitQuaternion::identity(),
-        body_rates: Vector3::zeros(),
-    }
-}
 
 fn assert_landed(f: &Flight, detect_ms: f64) {
     assert_eq!(f.sup.mode(), Mode::Landed, "events: {:?}", f.events);
@@ -235,50 +129,46 @@ fn an_explicit_start_flies_the_case_study() {
     assert!((p - Vector3::new(0.0, 0.0, -0.5)).norm() < 0.01, "{p:?}");
 }
 
-fn delayed_landing(law: &str, delay_periods: usize, compensate: bool) -> Flight {
-    let comp = if compensate {
-        delay_periods as f64 * 10.0
-    } else {
-        0.0
-    };
-    let cfg = config(&[
-        &format!("supervisor.law=\"{law}\""),
-        &format!("supervisor.delay_compensation_ms={comp}"),
-    ]);
-    let mut f = Flight::new(&cfg, hover_start(4.0, Vector3::zeros()));
-    f.delay = delay_periods;
-    f.run_until(5.0);
-    f.fail(2, MotorHealth::Off);
-    f.run_until(60.0);
-    f
+/// Lost: motor 2's failure was detected first (so the loss is the delay's doing, not a missed
+/// detection) and the flight ended terminated, not landed and not still flying. The termination
+/// is the tilt limit or, with backstepping at D = 5-6, a healthy flying motor taken for failed:
+/// without compensation the detector judges the speeds against the newest command while the
+/// motors execute one D periods old, and the delay-driven oscillation makes them differ by half.
+fn assert_lost(f: &Flight, what: &str) {
+    let first = f.events.iter().find_map(|e| match e {
+        Event::Failure { detection, .. } => Some(detection.motor),
+        _ => None,
+    });
+    assert_eq!(first, Some(2), "{what}: {:?}", f.events);
+    assert_eq!(f.sup.mode(), Mode::Terminated, "{what}: {:?}", f.events);
 }
 
 #[test]
 fn both_laws_fly_a_60_ms_round_trip_with_compensation() {
-    // 6 control periods of round trip: lost without the predictor, landed with it.
+    // 6 control periods of round trip: lost without the predictor, landed with it. Detection
+    // judges the motors against the command in effect, so the delay does not slow it down.
     for law in ["pid", "backstepping"] {
-        let f = delayed_landing(law, 6, false);
-        assert_ne!(f.sup.mode(), Mode::Landed, "{law} without compensation");
-        let f = delayed_landing(law, 6, true);
-        assert_landed(&f, 100.0);
+        assert_lost(&delayed_landing(law, 6, false), law);
+        assert_landed(&delayed_landing(law, 6, true), 50.0);
     }
 }
 
 #[test]
-#[ignore = "exploration: prints the delay envelope"]
-fn delay_envelope() {
-    for law in ["pid", "backstepping"] {
-        for d in 0..=8 {
-            for comp in [false, true] {
-                let f = delayed_landing(law, d, comp);
-                let p = f.plant.state().position;
-                let miss = f.landing.map(|l| (p - l).xy().norm());
-                println!(
-                    "{law} delay {d} comp {comp}: {:?} miss {miss:?} tilt {:.1}",
-                    f.sup.mode(),
-                    f.max_tilt_after_failure.to_degrees()
-                );
-            }
+fn the_readme_delay_envelope_holds() {
+    // README "Transport delay": without compensation backstepping lands up to D = 4 (40 ms of
+    // round trip) and the PID up to D = 2, and each is lost one period beyond; with compensation
+    // both land within 0.2 m up to D = 7 (70 ms). The whole table: `cargo bench --bench
+    // delay_envelope`.
+    for (law, last_uncompensated) in [("pid", 2), ("backstepping", 4)] {
+        for d in 0..=last_uncompensated {
+            assert_landed(&delayed_landing(law, d, false), 50.0);
+        }
+        assert_lost(
+            &delayed_landing(law, last_uncompensated + 1, false),
+            &format!("{law} D = {}", last_uncompensated + 1),
+        );
+        for d in 0..=7 {
+            assert_landed(&delayed_landing(law, d, true), 50.0);
         }
     }
 }
