@@ -30,10 +30,22 @@ fn check_case(s: &Summary, want: [f64; 3], spin_sign: f64) {
     }
     assert!(!s.diverged);
     assert_eq!(s.saturated_fraction, 0.0, "no motor saturates");
+    // README "The case study": steady spin ±6.99 rad/s, final error < 0.2 mm, motor speeds
+    // 534–584 rad/s, controlled-angle error 0.83–0.89°; bounds are those figures' rounding.
     let spin = spin_sign * s.mean_yaw_rate_last_5s_rad_s;
-    assert!((6.9..=7.1).contains(&spin), "steady spin {spin}");
-    assert!(s.final_error_m < 0.01, "final error {}", s.final_error_m);
-    assert!(s.motor_speed_min_rad_s > 500.0 && s.motor_speed_max_rad_s < 600.0);
+    assert!((6.985..6.995).contains(&spin), "steady spin {spin}");
+    assert!(s.final_error_m < 2e-4, "final error {}", s.final_error_m);
+    assert!(
+        s.motor_speed_min_rad_s >= 533.5 && s.motor_speed_max_rad_s < 584.5,
+        "motor speeds {}–{} rad/s",
+        s.motor_speed_min_rad_s,
+        s.motor_speed_max_rad_s
+    );
+    assert!(
+        (0.825..0.895).contains(&s.max_attitude_error_deg),
+        "controlled-angle error {}°",
+        s.max_attitude_error_deg
+    );
 }
 
 #[test]
@@ -43,14 +55,6 @@ fn case_study_reproduces_the_spec_figures() {
     let bs = run(&s, LawKind::Backstepping).summary;
     check_case(&pid, [0.032, 0.005, 0.061], 1.0);
     check_case(&bs, [0.152, 0.073, 0.102], 1.0);
-    // Pitch error against the raw θd ≈ 0.8–0.9° for both (SPEC §6).
-    for m in [&pid, &bs] {
-        assert!(
-            (0.7..=1.0).contains(&m.max_attitude_error_deg),
-            "{}",
-            m.max_attitude_error_deg
-        );
-    }
 }
 
 #[test]
@@ -194,6 +198,14 @@ fn backstepping_recovers_from_the_level_handover_envelope() {
         checked += 1;
         assert!(envelope::judge(&grid, &c.summary), "{c:?}");
         let td = c.summary.touchdown.unwrap();
+        // README "Handover envelope": lands within 3 mm of the planned point (worst 3.0 mm; the
+        // bound is that figure's rounding). The envelope's own pass criterion,
+        // `landing_tolerance_m`, is 0.2 m: far looser than what these cases achieve.
+        assert!(
+            td.horizontal_error_m < 0.0035,
+            "landed {} m from the plan: {c:?}",
+            td.horizontal_error_m
+        );
         assert!(
             td.vertical_speed_m_s < 0.5,
             "touchdown at {} m/s",
