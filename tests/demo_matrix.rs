@@ -15,27 +15,37 @@ struct Run {
     max_tilt_deg: f64,
 }
 
-fn demo(out: &Path, law: &'static str, motor: u8, failure: &'static str) -> Run {
+/// `birotor demo` with `args`; its summary.json (written whether it landed or not).
+fn demo_summary(out: &Path, args: &[&str]) -> serde_json::Value {
     let o = Command::new(env!("CARGO_BIN_EXE_birotor"))
-        .args(["demo", "--law", law, "--motor", &motor.to_string()])
-        .args(["--failure", failure, "--out"])
+        .arg("demo")
+        .args(args)
+        .arg("--out")
         .arg(out)
         .output()
         .expect("run birotor demo");
-    let what = format!("demo --law {law} --motor {motor} --failure {failure}");
-    assert!(
-        o.status.success(),
-        "{what}: {}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let text = std::fs::read_to_string(out.join("summary.json"))
+        .unwrap_or_else(|e| panic!("demo {args:?}: no summary.json ({e}): {o:?}"));
     let j: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");
+    // The exit status says whether it landed.
+    assert_eq!(
+        o.status.success(),
+        j["final_mode"] == "LANDED",
+        "demo {args:?}: {}\n{text}",
+        o.status
+    );
+    j
+}
+
+fn demo(out: &Path, law: &'static str, motor: u8, failure: &'static str) -> Run {
+    let m = motor.to_string();
+    let j = demo_summary(out, &["--law", law, "--motor", &m, "--failure", failure]);
+    let what = format!("demo --law {law} --motor {motor} --failure {failure}");
     let num = |k: &str| {
         j[k].as_f64()
-            .unwrap_or_else(|| panic!("{what}: {k} missing in {text}"))
+            .unwrap_or_else(|| panic!("{what}: {k} missing in {j}"))
     };
-    assert_eq!(j["final_mode"], "LANDED", "{what}: {text}");
+    assert_eq!(j["final_mode"], "LANDED", "{what}: {j}");
     assert_eq!(j["law"], law, "{what}");
     Run {
         law,
@@ -93,5 +103,22 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
             (a.max_tilt_deg - b.max_tilt_deg).abs() < 0.5,
             "{a:?} vs {b:?}"
         );
+    }
+}
+
+#[test]
+fn the_largest_wire_delays_of_the_readme() {
+    // README "Speed": the largest delay each way that still lands within 0.2 m over the wire
+    // (lockstep, compensated, 5 ms steps): PID 25 ms, backstepping 30 ms. So those land within
+    // 0.2 m and 5 ms more does not (`cargo bench --bench wire` finds the same by a sweep).
+    let dir = tempfile::tempdir().unwrap();
+    for (law, largest) in [("pid", 25), ("backstepping", 30)] {
+        for (delay, lands) in [(largest, true), (largest + 5, false)] {
+            let d = delay.to_string();
+            let j = demo_summary(dir.path(), &["--law", law, "--delay-ms", &d]);
+            let ok = j["final_mode"] == "LANDED"
+                && j["landing_error_m"].as_f64().is_some_and(|e| e <= 0.2);
+            assert_eq!(ok, lands, "{law} at {delay} ms each way: {j}");
+        }
     }
 }
