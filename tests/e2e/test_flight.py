@@ -130,13 +130,18 @@ def test_case_study_over_the_wire_matches_offline_sim(rig, tmp_path, law):
 
     reference = read_sim_timeseries(out / law / "timeseries.csv")
     wire = read_tlog_odometry(tlog)
-    common = sorted(set(reference) & set(wire))
-    # The whole 30 s run (3001 rows) is compared, not a few samples.
-    assert len(common) >= 0.95 * len(reference), (len(common), len(reference), len(wire))
-    worst_k = max(common, key=lambda k: math.dist(reference[k], wire[k]))
+    # Every tick of the whole 30 s run (3001 rows) is compared: none may be missing.
+    assert len(reference) == 3001, len(reference)
+    missing = sorted(set(reference) - set(wire))
+    assert not missing, f"{len(missing)} ticks missing from the tlog, first at t = {missing[0] / 100} s"
+    worst_k = max(reference, key=lambda k: math.dist(reference[k], wire[k]))
     worst = math.dist(reference[worst_k], wire[worst_k])
-    assert worst < 0.005, (f"max position difference {worst * 1000:.2f} mm at t = {worst_k / 100} s: "
-                           f"wire {wire[worst_k]}, offline {reference[worst_k]}")
+    # ODOMETRY carries float32 positions: at up to 4 m from the origin half an ulp is 0.24 µm,
+    # and the daemon's laws fly on those rounded states. 1 µm (a few ulp) bounds that rounding;
+    # anything the wire did beyond it (a lost, doubled or reordered tick, a unit or frame error)
+    # is millimetres or more. Measured: 0.14 µm.
+    assert worst < 1e-6, (f"max position difference {worst * 1e6:.3f} µm at t = {worst_k / 100} s: "
+                          f"wire {wire[worst_k]}, offline {reference[worst_k]}")
 
 
 def random_garbage(rng, n):
@@ -200,17 +205,21 @@ def test_state_cut_is_reported_and_recovered_real_time(rig):
     gcs.run_for(0.5)  # the cut itself: 0.5 s of wall time
     assert gcs.inject_signal("ok") == ACCEPTED
 
-    back = gcs.wait_text("back", 10, comp=bm.DAEMON, since=texts0)
+    gcs.wait_text("state back", 10, comp=bm.DAEMON, since=texts0)
     modes_at_back = len(gcs.modes)
     gcs.wait_for(lambda: any(status == bm.mavlink.MAV_STATE_ACTIVE
                              for _, status in daemon_modes(gcs, modes_at_back)),
                  5, "a daemon HEARTBEAT with system_status ACTIVE after the recovery")
     gcs.wait_for(lambda: gcs.ints.get((bm.DAEMON, "st_stale"), 0) >= 1, 5, "st_stale >= 1")
 
+    # Reported once (the daemon sends a CRITICAL HEARTBEAT with the report, so one is seen even
+    # within a 0.5 s cut), and back once.
     texts = daemon_texts(gcs, texts0)
+    assert texts.count("state stale: hover thrust") == 1, texts
+    assert texts.count("state back") == 1, texts
+    assert "state stale: slow descent" not in texts, texts  # the cut was shorter than 2 s
     critical = [s for m, s in daemon_modes(gcs, modes0) if s == bm.mavlink.MAV_STATE_CRITICAL]
-    assert any("stale" in t for t in texts) or critical, (texts, daemon_modes(gcs, modes0))
-    assert "back" in back
+    assert critical, daemon_modes(gcs, modes0)
     assert_stayed_nominal(gcs, texts0, modes0)
     heights = [row[3] for row in gcs.track[track0:]]
     assert max(abs(z - z_ref) for z in heights) < 0.5, (z_ref, min(heights), max(heights))
