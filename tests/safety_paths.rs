@@ -405,10 +405,11 @@ fn the_supervisor_plans_with_the_vehicles_drag() {
     f.run_until(6.0);
     f.fail(3, MotorHealth::PropLost);
     let mut at_plan = None;
-    while f.landing.is_none() {
+    while f.landing.is_none() && f.t_us < 7_000_000 {
         at_plan = Some(*f.plant.state());
         f.tick();
     }
+    assert!(f.landing.is_some(), "no plan within 1 s of the failure");
     let s = at_plan.unwrap();
     let k = cfg.vehicle.translational_drag_n_s_m[0] / cfg.vehicle.mass_kg;
     let want = s.position.xy() + s.velocity.xy() / k;
