@@ -197,15 +197,11 @@ def test_stale_state_ladder_real_time(rig):
     gcs.run_for(3.0)
     assert gcs.inject_signal("ok") == ACCEPTED
     gcs.wait_text("state back", 10, comp=bm.DAEMON, since=texts0)
-    gcs.run_for(0.5)
-
-    texts = [t for _, c, _, t in gcs.texts[texts0:] if c == bm.DAEMON]
-    assert texts.count("state stale: hover thrust") == 1, texts
-    assert texts.count("state stale: slow descent") == 1, texts
-    assert texts.count("state back") == 1, texts
-    statuses = [s for _, c, _, s in gcs.modes[modes0:] if c == bm.DAEMON]
-    assert bm.mavlink.MAV_STATE_CRITICAL in statuses, statuses
-    assert statuses[-1] == bm.mavlink.MAV_STATE_ACTIVE, statuses
+    modes_at_back = len(gcs.modes)
+    # HEARTBEATs come at 1 Hz: wait for the first one after the recovery.
+    gcs.wait_for(lambda: any(s == bm.mavlink.MAV_STATE_ACTIVE
+                             for _, c, _, s in gcs.modes[modes_at_back:] if c == bm.DAEMON),
+                 5, "a daemon HEARTBEAT with system_status ACTIVE after the recovery")
 
     def thrust_and_torque(w):
         s = [x * x for x in w]
@@ -222,6 +218,14 @@ def test_stale_state_ladder_real_time(rig):
     for w in descent:
         u, tau = thrust_and_torque(w)
         assert abs(u - 0.9) < 0.01 and tau < 1e-3, (u, tau, w)
+
+    texts = [t for _, c, _, t in gcs.texts[texts0:] if c == bm.DAEMON]
+    assert texts.count("state stale: hover thrust") == 1, texts
+    assert texts.count("state stale: slow descent") == 1, texts
+    assert texts.count("state back") == 1, texts
+    statuses = [s for _, c, _, s in gcs.modes[modes0:modes_at_back] if c == bm.DAEMON]
+    assert bm.mavlink.MAV_STATE_CRITICAL in statuses, statuses
+    assert gcs.daemon_mode() == bm.NOMINAL
 
 
 def send_raw(gcs, system, comp, msg, to=bm.SITL):
