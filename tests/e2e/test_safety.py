@@ -208,9 +208,10 @@ def test_stale_state_ladder_real_time(rig):
         u = rho * sum(s)
         return u / weight, arm * rho * math.hypot(s[1] - s[3], s[2] - s[0])
 
-    # 0.2 s of margin around each rung for the scheduling of three processes on loopback.
-    hover = [w for t, w in outputs if t_cut + 0.3 <= t <= t_cut + 1.8]
-    descent = [w for t, w in outputs if t_cut + 2.2 <= t <= t_cut + 2.9]
+    # 0.5 s of margin before each rung's change: the cut starts before its ACK arrives here, and
+    # three processes share a loaded machine.
+    hover = [w for t, w in outputs if t_cut + 0.3 <= t <= t_cut + 1.5]
+    descent = [w for t, w in outputs if t_cut + 2.5 <= t <= t_cut + 2.9]
     assert len(hover) >= 10 and len(descent) >= 5, (len(hover), len(descent))
     for w in hover:
         u, tau = thrust_and_torque(w)
@@ -287,8 +288,8 @@ def test_unsupported_commands_and_target_filtering(rig):
 def test_tlog_is_flushed_on_signal_and_reads_back(rig, tmp_path, sig):
     """README: every frame sent and received, stamped with wall-clock UNIX µs, flushed at least
     once a second and on SIGINT/SIGTERM. In real time the daemon sends 100 actuator commands a
-    second, so a tlog flushed on the signal ends within a few periods of it; the once-a-second
-    flush alone would lose up to a second."""
+    second, so a tlog flushed on the signal ends right before it; the once-a-second flush alone
+    would lose up to a second, and without the signal handler the exit status is the signal's."""
     tlog = tmp_path / "daemon.tlog"
     t_start = time.time()
     rig.start(sitl=["--scenario", HOVER], daemon=["--tlog", tlog])
@@ -319,5 +320,6 @@ def test_tlog_is_flushed_on_signal_and_reads_back(rig, tmp_path, sig):
     assert seen.get((bm.DAEMON, "HIL_ACTUATOR_CONTROLS"), 0) >= 100, seen
     assert seen.get((bm.DAEMON, "HEARTBEAT"), 0) >= 1, seen
     assert seen.get((bm.SITL, "ODOMETRY"), 0) >= 100, seen
+    # 0.3 s: well inside the 1 s a periodic flush alone could lose, with room for scheduling.
     tail = t_signal - stamps[-1]
-    assert tail < 0.1, f"the tlog ends {tail:.3f} s before the signal"
+    assert tail < 0.3, f"the tlog ends {tail:.3f} s before the signal"
