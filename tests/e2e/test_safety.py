@@ -229,6 +229,41 @@ def test_stale_state_ladder_real_time(rig):
     assert gcs.daemon_mode() == bm.NOMINAL
 
 
+def test_stale_state_in_emergency_flies_the_pair_open_loop(rig):
+    """Staleness during EMERGENCY: the surviving pair alone, at the weight with zero torque, then
+    90 % after 2 s; the opposite pair stays off throughout."""
+    v = pelican()
+    weight = v["mass_kg"] * v["gravity_m_s2"]
+    rho = v["thrust_coefficient_n_s2"]
+    rig.start(sitl=["--scenario", HOVER], daemon=[])
+    gcs = rig.gcs
+    outputs = actuator_outputs(gcs)
+    start_hovering(gcs)
+    assert gcs.inject_motor(2, "off") == ACCEPTED
+    gcs.wait_mode(bm.EMERGENCY, 5)
+    gcs.run_for(1.0)
+    texts0 = len(gcs.texts)
+    assert gcs.inject_signal("off") == ACCEPTED
+    t_cut = time.monotonic()
+    gcs.run_for(2.8)
+    assert gcs.inject_signal("ok") == ACCEPTED
+    gcs.wait_text("state back", 10, comp=bm.DAEMON, since=texts0)
+
+    def rung(t0, t1):
+        return [w for t, w in outputs if t_cut + t0 <= t <= t_cut + t1]
+    for window, want in [((0.3, 1.5), 1.0), ((2.5, 2.7), 0.9)]:
+        ws = rung(*window)
+        assert len(ws) >= 3, (window, len(ws))
+        for w in ws:
+            assert w[1] == 0.0 and w[3] == 0.0, w  # motors 2 and 4 off
+            assert abs(w[0] - w[2]) < 1e-3 * w[0], w  # zero pitch torque
+            u = rho * (w[0] ** 2 + w[2] ** 2) / weight
+            assert abs(u - want) < 0.01, (window, u, w)
+    texts = [t for _, c, _, t in gcs.texts[texts0:] if c == bm.DAEMON]
+    assert texts.count("state stale: hover thrust") == 1, texts
+    assert texts.count("state stale: slow descent") == 1, texts
+
+
 def send_raw(gcs, system, comp, msg, to=bm.SITL):
     """Sends `msg` to the address of 1/`to`, whatever system and component it is addressed to."""
     gcs.sock.sendto(msg.pack(gcs.mav), gcs.addresses[(bm.VEHICLE_SYSTEM, to)])
