@@ -1,6 +1,9 @@
 //! Truth model (SPEC §2): rigid body with drag, rotor map, saturation, motor failures, flat ground.
 //!
-//! Fixed-step RK4 with the rotor command held over the step (zero-order hold).
+//! Fixed-step RK4 with the rotor command held over the step (zero-order hold). Optional realistic
+//! effects, all off unless set (so the ideal runs stay bit-identical): motor dynamics (a lag with
+//! separate rise and fall time constants and a rate limit), partial failures (a damaged propeller
+//! keeping a fraction of its thrust), and wind acting through the drag on the air-relative velocity.
 use super::rotors::wrench;
 use super::state::State;
 use super::vehicle::Vehicle;
@@ -16,6 +19,39 @@ pub enum MotorHealth {
     Off,
     /// Propeller gone: the motor spins at its command, but gives no thrust and no torque.
     PropLost,
+}
+
+/// A motor's speed behind its command: first order, rising and falling with their own time
+/// constants, then rate-limited; always within [0, ω_max].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorDynamics {
+    pub rise_time_constant_s: f64,
+    pub fall_time_constant_s: f64,
+    /// Largest |dω/dt| (rad/s²).
+    pub max_acceleration_rad_s2: f64,
+}
+
+impl crate::config::Validate for MotorDynamics {
+    fn validate(&self) -> Result<(), crate::config::KeyError> {
+        crate::config::positive("rise_time_constant_s", self.rise_time_constant_s)?;
+        crate::config::positive("fall_time_constant_s", self.fall_time_constant_s)?;
+        crate::config::positive("max_acceleration_rad_s2", self.max_acceleration_rad_s2)
+    }
+}
+
+impl MotorDynamics {
+    /// The speed after `dt` from `omega` toward `target`.
+    pub fn advance(&self, omega: f64, target: f64, dt: f64, omega_max: f64) -> f64 {
+        let tau = if target > omega {
+            self.rise_time_constant_s
+        } else {
+            self.fall_time_constant_s
+        };
+        let lagged = target + (omega - target) * (-dt / tau).exp();
+        let d = self.max_acceleration_rad_s2 * dt;
+        (omega + (lagged - omega).clamp(-d, d)).clamp(0.0, omega_max)
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -39,6 +75,14 @@ pub struct Plant {
     /// Vertical speed (NED, + down) at the last touchdown.
     touchdown_speed: Option<f64>,
     counters: PlantCounters,
+    /// Motor dynamics; None: rotors at their command at once (the ideal plant).
+    dynamics: Option<MotorDynamics>,
+    /// Fraction of its thrust (and reaction torque) each propeller still gives.
+    thrust_fraction: [f64; 4],
+    /// Air velocity (NED) the drag acts against.
+    wind: Vector3<f64>,
+    /// The state at the first ground contact, before the ground model touched it.
+    first_contact: Option<State>,
 }
 
 #[derive(Clone, Copy)]
@@ -63,7 +107,37 @@ impl Plant {
             on_ground,
             touchdown_speed: None,
             counters: PlantCounters::default(),
+            dynamics: None,
+            thrust_fraction: [1.0; 4],
+            wind: Vector3::zeros(),
+            first_contact: None,
         }
+    }
+
+    /// Give the rotors their dynamics (None: instant).
+    pub fn set_motor_dynamics(&mut self, d: Option<MotorDynamics>) {
+        self.dynamics = d;
+    }
+    /// Start the rotors at these speeds (with dynamics, where the lag starts from).
+    pub fn set_rotor_speeds(&mut self, w: [f64; 4]) {
+        self.speeds = w;
+    }
+    /// A damaged propeller keeps `k` ∈ [0, 1] of its thrust and reaction torque.
+    pub fn set_thrust_fraction(&mut self, motor_index: usize, k: f64) {
+        if let Some(slot) = self.thrust_fraction.get_mut(motor_index) {
+            *slot = k.clamp(0.0, 1.0);
+        }
+    }
+    pub fn thrust_fraction(&self) -> &[f64; 4] {
+        &self.thrust_fraction
+    }
+    /// Air velocity (NED, m/s) from now on.
+    pub fn set_wind(&mut self, w: Vector3<f64>) {
+        self.wind = w;
+    }
+    /// The state at the first ground contact, as the vehicle arrived (before it was levelled).
+    pub fn first_contact(&self) -> Option<&State> {
+        self.first_contact.as_ref()
     }
 
     pub fn state(&self) -> &State {
@@ -99,6 +173,11 @@ impl Plant {
     /// Current a motor draws now, from the vehicle file's motor model.
     pub fn motor_current_a(&self, i: usize) -> f64 {
         match self.health[i] {
+            MotorHealth::Ok if self.thrust_fraction[i] < 1.0 => {
+                // Less blade, less load: the shaft power falls with the thrust fraction.
+                let n = self.vehicle.esc.no_load_current_a;
+                n + self.thrust_fraction[i] * (self.vehicle.expected_current_a(self.speeds[i]) - n)
+            }
             MotorHealth::Ok => self.vehicle.expected_current_a(self.speeds[i]),
             MotorHealth::Off => 0.0,
             MotorHealth::PropLost => self.vehicle.esc.no_load_current_a,
@@ -120,6 +199,17 @@ impl Plant {
             } else {
                 c
             };
+            if let Some(d) = self.dynamics {
+                // A stopped motor is no longer driven: it spins down, its propeller still lifting.
+                let target = if self.health[i] == MotorHealth::Off {
+                    0.0
+                } else {
+                    w
+                };
+                self.speeds[i] = d.advance(self.speeds[i], target, dt, wmax);
+                thrusting[i] = self.health[i] != MotorHealth::PropLost;
+                continue;
+            }
             self.speeds[i] = match self.health[i] {
                 MotorHealth::Ok => {
                     thrusting[i] = true;
@@ -129,7 +219,13 @@ impl Plant {
                 MotorHealth::PropLost => w,
             };
         }
-        let (u, tau) = wrench(&self.vehicle, &self.speeds, &thrusting);
+        let (u, tau) = if self.thrust_fraction.iter().all(|k| *k == 1.0) {
+            wrench(&self.vehicle, &self.speeds, &thrusting)
+        } else {
+            // Thrust and reaction torque go with ω²: a fraction k is the speed scaled by √k.
+            let eff = [0, 1, 2, 3].map(|i| self.speeds[i] * self.thrust_fraction[i].sqrt());
+            wrench(&self.vehicle, &eff, &thrusting)
+        };
         self.integrate(u, &tau, dt);
         if self.ground {
             self.contact(u);
@@ -195,10 +291,12 @@ impl Plant {
             qw * qw - qx * qx - qy * qy + qz * qz,
         ) / n2;
         let fp = &veh.translational_drag_n_s_m;
+        // Drag acts on the velocity through the air (exactly v when there is no wind).
+        let a = v - self.wind;
         let dv = Vector3::new(
-            -(u / m) * re3.x - fp[0] / m * v.x,
-            -(u / m) * re3.y - fp[1] / m * v.y,
-            veh.gravity_m_s2 - (u / m) * re3.z - fp[2] / m * v.z,
+            -(u / m) * re3.x - fp[0] / m * a.x,
+            -(u / m) * re3.y - fp[1] / m * a.y,
+            veh.gravity_m_s2 - (u / m) * re3.z - fp[2] / m * a.z,
         );
         let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
         let i = &self.inertia;
@@ -221,6 +319,9 @@ impl Plant {
         }
         if !self.on_ground {
             self.touchdown_speed = Some(s.velocity.z);
+            if self.first_contact.is_none() {
+                self.first_contact = Some(*s);
+            }
         }
         self.on_ground = true;
         s.position.z = 0.0;
@@ -233,5 +334,109 @@ impl Plant {
             let (_, _, yaw) = s.attitude.euler_angles();
             s.attitude = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pelican() -> Vehicle {
+        crate::config::load(std::path::Path::new("config/pelican.toml")).expect("pelican")
+    }
+
+    fn lag() -> MotorDynamics {
+        MotorDynamics {
+            rise_time_constant_s: 0.02,
+            fall_time_constant_s: 0.04,
+            max_acceleration_rad_s2: 1e9,
+        }
+    }
+
+    #[test]
+    fn a_step_through_the_motor_lag_follows_its_rise_and_fall_constants() {
+        let mut p = Plant::new(pelican(), State::at_rest(Vector3::new(0.0, 0.0, -50.0)), false);
+        p.set_motor_dynamics(Some(lag()));
+        p.set_rotor_speeds([300.0; 4]);
+        // Up by 200 rad/s: after one rise time constant, 1 − e⁻¹ of the way (exact per step).
+        for _ in 0..20 {
+            p.step(&[500.0; 4], 1e-3);
+        }
+        let w = p.rotor_speeds()[0];
+        let expect = 500.0 - 200.0 * (-1.0f64).exp();
+        assert!((w - expect).abs() < 1e-9, "{w} vs {expect}");
+        // Down: the fall constant, twice as slow.
+        p.set_rotor_speeds([500.0; 4]);
+        for _ in 0..40 {
+            p.step(&[300.0; 4], 1e-3);
+        }
+        let w = p.rotor_speeds()[0];
+        let expect = 300.0 + 200.0 * (-1.0f64).exp();
+        assert!((w - expect).abs() < 1e-9, "{w} vs {expect}");
+    }
+
+    #[test]
+    fn the_rate_limit_caps_the_acceleration() {
+        let mut p = Plant::new(pelican(), State::at_rest(Vector3::new(0.0, 0.0, -50.0)), false);
+        p.set_motor_dynamics(Some(MotorDynamics {
+            max_acceleration_rad_s2: 5000.0,
+            ..lag()
+        }));
+        p.set_rotor_speeds([100.0; 4]);
+        p.step(&[900.0; 4], 1e-3); // the lag alone would add 39 rad/s in 1 ms
+        assert!((p.rotor_speeds()[1] - 105.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn an_off_motor_with_dynamics_spins_down_and_still_lifts_while_it_turns() {
+        let v = pelican();
+        let mut p = Plant::new(v.clone(), State::at_rest(Vector3::new(0.0, 0.0, -50.0)), false);
+        p.set_motor_dynamics(Some(lag()));
+        p.set_rotor_speeds([500.0; 4]);
+        p.set_health(1, MotorHealth::Off);
+        p.step(&[500.0; 4], 1e-3);
+        let w = p.rotor_speeds()[1];
+        assert!((w - 500.0 * (-0.001f64 / 0.04).exp()).abs() < 1e-9, "{w}");
+        assert_eq!(p.motor_current_a(1), 0.0);
+        // Its thrust is still in the wrench: the roll torque is ρu·l·(ω2² − ω4²) with ω2 < ω4.
+        assert!(p.state().body_rates.x < 0.0);
+    }
+
+    #[test]
+    fn a_partial_failure_keeps_k_of_the_thrust_torque_and_load_current() {
+        let v = pelican();
+        let k = 0.3;
+        let w = 500.0;
+        let start = State::at_rest(Vector3::new(0.0, 0.0, -50.0));
+        let dt = 1e-4;
+        let mut p = Plant::new(v.clone(), start, false);
+        p.set_thrust_fraction(2, k);
+        p.step(&[w; 4], dt);
+        // Motor 3 (front, +x) gives k of its thrust: pitch torque ρu·l·ω²·(k − 1) about y, and a
+        // yaw torque ρc·ω²·(k − 1) (motor 3 turns the same way as motor 1).
+        let s = w * w;
+        let q_dot = p.state().body_rates.y / dt;
+        let expect = v.arm_length_m * v.thrust_coefficient_n_s2 * s * (k - 1.0) / v.inertia_kg_m2[1];
+        assert!((q_dot - expect).abs() < 1e-3 * expect.abs(), "{q_dot} vs {expect}");
+        let r_dot = p.state().body_rates.z / dt;
+        let expect = v.torque_coefficient_n_m_s2 * s * (k - 1.0) / v.inertia_kg_m2[2];
+        assert!((r_dot - expect).abs() < 1e-3 * expect.abs(), "{r_dot} vs {expect}");
+        let n = v.esc.no_load_current_a;
+        let i = p.motor_current_a(2);
+        assert!((i - (n + k * (v.expected_current_a(w) - n))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_first_contact_is_the_state_before_the_ground_levels_it() {
+        let mut start = State::at_rest(Vector3::new(0.0, 0.0, -0.01));
+        start.velocity = Vector3::new(0.5, 0.0, 2.0);
+        start.attitude = UnitQuaternion::from_euler_angles(0.2, 0.0, 0.0);
+        let mut p = Plant::new(pelican(), start, true);
+        for _ in 0..20 {
+            p.step(&[0.0; 4], 1e-3);
+        }
+        let c = p.first_contact().expect("contact");
+        assert!(c.velocity.z > 2.0 && c.tilt() > 0.19, "{c:?}");
+        assert_eq!(p.state().tilt(), 0.0);
     }
 }

@@ -1,0 +1,320 @@
+//! One campaign run: the daemon's pure core (supervisor, laws, planner, detector) flown over the
+//! realistic plant, fed by the simulated estimate and ESC telemetry, without any network.
+//! Deterministic: the result depends only on the spec and the run's inputs.
+use super::sample::RunInputs;
+use super::spec::{FailKind, Spec};
+use crate::flight::plant::{MotorHealth, Plant};
+use crate::flight::state::State;
+use crate::flight::supervisor::{Event, Mode, Supervisor, Termination};
+use crate::sim::esc::{EscModel, Escs};
+use crate::sim::estimate::Estimator;
+use crate::sim::rng::Rng;
+use crate::sim::wind::{Wind, WindModel};
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Terminated,
+    FlyAway,
+    Crashed,
+    Landed,
+    /// No failure was flown (the nominal spec) and the flight ended without contact.
+    Flying,
+}
+
+impl Outcome {
+    pub const ALL: [Outcome; 5] = [
+        Outcome::Landed,
+        Outcome::Crashed,
+        Outcome::Terminated,
+        Outcome::FlyAway,
+        Outcome::Flying,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Terminated => "terminated",
+            Outcome::FlyAway => "fly_away",
+            Outcome::Crashed => "crashed",
+            Outcome::Landed => "landed",
+            Outcome::Flying => "flying",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|o| o.name() == s)
+    }
+}
+
+/// What one run measured. Figures that do not exist for a run are None.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    pub outcome: Outcome,
+    /// No touchdown within the timeout after the failure (a fly-away too).
+    pub timeout: bool,
+    /// The failed motor was detected after the failure.
+    pub detected: bool,
+    /// A failure existed and was never detected.
+    pub missed: bool,
+    /// A detection before the failure, or of another motor (nominal spec: any detection).
+    pub false_alarm: bool,
+    pub detection_latency_ms: Option<f64>,
+    /// True speed, tilt and altitude at the failure instant.
+    pub failure_speed_m_s: Option<f64>,
+    pub failure_tilt_deg: Option<f64>,
+    pub failure_altitude_m: Option<f64>,
+    pub failure_climb_m_s: Option<f64>,
+    /// Largest true tilt after the failure.
+    pub max_tilt_deg: Option<f64>,
+    /// Highest true altitude after the failure minus the altitude at the failure.
+    pub altitude_gain_m: Option<f64>,
+    /// Largest horizontal distance from the failure point.
+    pub max_distance_m: Option<f64>,
+    /// First contact: vertical and horizontal speed, tilt, horizontal miss of the first plan.
+    pub contact_vertical_speed_m_s: Option<f64>,
+    pub contact_horizontal_speed_m_s: Option<f64>,
+    pub contact_tilt_deg: Option<f64>,
+    pub contact_miss_m: Option<f64>,
+    /// Landed runs only: the landing error and touchdown speed of the figures.
+    pub landing_error_m: Option<f64>,
+    pub touchdown_speed_m_s: Option<f64>,
+    /// Vehicle time flown.
+    pub flight_s: f64,
+    pub terminated_by_tilt: bool,
+}
+
+/// The simulated ESC telemetry of a spec (exact at the control rate on the ideal plant).
+fn esc_model(spec: &Spec) -> EscModel {
+    spec.plant
+        .esc
+        .unwrap_or_else(|| EscModel::exact(f64::from(spec.rates.control_hz)))
+}
+
+/// The supervisor of a run: the daemon's, its delay compensation set from the nominal latency.
+pub fn supervisor(spec: &Spec) -> Supervisor {
+    let mut c = spec.controller.clone();
+    c.supervisor.delay_compensation_ms = spec.nominal_latency_s() * 1000.0;
+    c.supervisor()
+}
+
+/// Sub-seeds of the noise seed, one per random process.
+fn sub_seed(seed: u64, k: u64) -> u64 {
+    Rng::stream(seed, k).next_u64()
+}
+
+pub fn fly(spec: &Spec, inp: &RunInputs) -> RunResult {
+    let ctrl = &spec.controller.vehicle;
+    let plant_vehicle = inp.mismatch.apply(ctrl);
+    let start = State {
+        position: Vector3::from(inp.start_m),
+        velocity: Vector3::zeros(),
+        attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, inp.heading_deg.to_radians()),
+        body_rates: Vector3::zeros(),
+    };
+    let hover = (plant_vehicle.weight_n() / (4.0 * plant_vehicle.thrust_coefficient_n_s2)).sqrt();
+    let mut plant = Plant::new(plant_vehicle, start, true);
+    plant.set_motor_dynamics(spec.plant.motor);
+    plant.set_rotor_speeds([hover; 4]);
+    let dt_plant = spec.rates.plant_period_s();
+    let dt_control = spec.rates.control_period_s();
+    let ratio = spec.rates.ratio();
+    let period_us = 1_000_000 / u64::from(spec.rates.control_hz);
+    let mut estimator = spec.plant.estimate.map(|m| {
+        let mut m = m;
+        m.latency_s = inp.latency_s;
+        Estimator::new(m, dt_plant, sub_seed(inp.noise_seed, 1))
+    });
+    let mut escs = Escs::new(esc_model(spec), sub_seed(inp.noise_seed, 2));
+    let mut wind = spec.plant.wind.map(|w| {
+        Wind::new(
+            WindModel {
+                steady_m_s: inp.wind_m_s,
+                steady_toward_deg: inp.wind_toward_deg,
+                gust_m_s: inp.gust_m_s,
+                ..w
+            },
+            sub_seed(inp.noise_seed, 3),
+        )
+    });
+    let mut setpoints = Rng::new(sub_seed(inp.noise_seed, 4));
+    let mut sup = supervisor(spec);
+    sup.set_target(start.position);
+
+    let s = &spec.sampler;
+    let rules = &spec.outcome;
+    let setpoint_us = (s.settle_s * 1e6).round() as u64;
+    let failing = inp.kind != FailKind::None && (1..=4).contains(&inp.motor);
+    let fail_us = setpoint_us + (inp.failure_after_s * 1e6).round() as u64;
+    let end_us = match (&s.nominal, failing) {
+        (Some(n), false) => setpoint_us + (n.duration_s * 1e6).round() as u64,
+        _ => fail_us + (rules.timeout_s * 1e6).round() as u64,
+    };
+    let mut goal = Vector3::from(inp.setpoint_m);
+    let mut next_step_us = setpoint_us;
+    let mut target_z = start.position.z;
+
+    let mut fail_state: Option<State> = None;
+    let mut detection_us: Option<u64> = None;
+    let mut false_alarm = false;
+    let mut plan: Option<Vector3<f64>> = None;
+    let mut terminated = false;
+    let mut terminated_by_tilt = false;
+    let mut max_tilt = 0.0f64;
+    let mut max_alt = f64::NEG_INFINITY;
+    let mut max_dist = 0.0f64;
+    let mut fly_away = false;
+    let mut t_us = 0u64;
+
+    while t_us < end_us {
+        // The nominal set point: horizontal at once, the altitude at the climb limit.
+        if t_us >= setpoint_us {
+            if let (Some(n), false) = (&s.nominal, failing) {
+                if t_us >= next_step_us {
+                    next_step_us += (n.step_interval_s * 1e6).round() as u64;
+                    let (sn, cs) = setpoints.range(0.0, std::f64::consts::TAU).sin_cos();
+                    let r = s.setpoint_radius_m;
+                    let alt = setpoints.range(s.setpoint_altitude_m[0], s.setpoint_altitude_m[1]);
+                    goal = Vector3::new(goal.x + r * cs, goal.y + r * sn, -alt);
+                }
+            }
+            let dz = (goal.z - target_z).clamp(-s.max_climb_m_s * dt_control, s.max_climb_m_s * dt_control);
+            target_z += dz;
+            if sup.mode() == Mode::Nominal {
+                sup.set_target(Vector3::new(goal.x, goal.y, target_z));
+            }
+        }
+        if failing && fail_state.is_none() && t_us >= fail_us {
+            let i = usize::from(inp.motor - 1);
+            match inp.kind {
+                FailKind::Off => plant.set_health(i, MotorHealth::Off),
+                FailKind::Prop => plant.set_health(i, MotorHealth::PropLost),
+                FailKind::Partial => plant.set_thrust_fraction(i, inp.thrust_fraction),
+                FailKind::None => {}
+            }
+            let st = *plant.state();
+            max_alt = -st.position.z;
+            fail_state = Some(st);
+        }
+        let truth = *plant.state();
+        let (sample, flags) = escs.poll(t_us, &plant);
+        let mut on_events = |evs: &crate::flight::supervisor::Events| {
+            for e in evs.iter() {
+                match e {
+                    Event::Failure { detection, .. } => {
+                        let right = failing
+                            && detection.motor == inp.motor
+                            && detection.time_us >= fail_us;
+                        if right {
+                            detection_us.get_or_insert(detection.time_us);
+                        } else {
+                            false_alarm = true;
+                        }
+                    }
+                    Event::Plan { landing } => {
+                        plan.get_or_insert(*landing);
+                    }
+                    Event::Terminated(why) => {
+                        terminated = true;
+                        terminated_by_tilt = matches!(why, Termination::Tilt);
+                    }
+                    _ => {}
+                }
+            }
+        };
+        if let Some(x) = sample {
+            on_events(&sup.on_esc(&x));
+        }
+        if let Some(f) = flags {
+            on_events(&sup.on_esc_flags(&f));
+        }
+        let est = match estimator.as_mut() {
+            Some(e) => e.measure(&truth, dt_control),
+            None => truth,
+        };
+        let (cmd, ev) = sup.step(t_us, &est);
+        on_events(&ev);
+        if terminated && !plant.on_ground() {
+            break;
+        }
+        for j in 0..ratio {
+            if let Some(w) = wind.as_mut() {
+                let t = t_us as f64 * 1e-6 + j as f64 * dt_plant;
+                plant.set_wind(w.at(t));
+            }
+            plant.step(&cmd.speeds, dt_plant);
+            if let Some(e) = estimator.as_mut() {
+                e.record(plant.state());
+            }
+        }
+        t_us += period_us;
+        let st = plant.state();
+        if let Some(f) = &fail_state {
+            max_tilt = max_tilt.max(st.tilt());
+            max_alt = max_alt.max(-st.position.z);
+            let d = (st.position - f.position).xy().norm();
+            max_dist = max_dist.max(d);
+            if -st.position.z > -f.position.z + rules.fly_away_rise_m
+                || d > rules.fly_away_distance_m
+            {
+                fly_away = true;
+            }
+        }
+        if plant.first_contact().is_some() {
+            break;
+        }
+    }
+
+    let contact = plant.first_contact().copied();
+    let timeout = failing && contact.is_none() && !terminated && t_us >= end_us;
+    let outcome = if terminated && contact.is_none() {
+        Outcome::Terminated
+    } else if fly_away || timeout {
+        Outcome::FlyAway
+    } else if let Some(c) = contact {
+        let vz = c.velocity.z;
+        let vh = c.velocity.xy().norm();
+        if vz <= rules.landed_vertical_speed_m_s
+            && vh <= rules.landed_horizontal_speed_m_s
+            && c.tilt() <= rules.landed_tilt_deg.to_radians()
+        {
+            Outcome::Landed
+        } else {
+            Outcome::Crashed
+        }
+    } else {
+        Outcome::Flying
+    };
+    let miss = match (contact, plan) {
+        (Some(c), Some(p)) => Some((c.position - p).xy().norm()),
+        _ => None,
+    };
+    let landed = outcome == Outcome::Landed;
+    let detected = detection_us.is_some();
+    RunResult {
+        outcome,
+        timeout,
+        detected,
+        missed: failing && !detected,
+        false_alarm,
+        detection_latency_ms: detection_us.map(|d| (d - fail_us) as f64 / 1000.0),
+        failure_speed_m_s: fail_state.map(|f| f.velocity.norm()),
+        failure_tilt_deg: fail_state.map(|f| f.tilt().to_degrees()),
+        failure_altitude_m: fail_state.map(|f| -f.position.z),
+        failure_climb_m_s: fail_state.map(|f| -f.velocity.z),
+        max_tilt_deg: fail_state.map(|_| max_tilt.to_degrees()),
+        altitude_gain_m: fail_state.map(|f| max_alt + f.position.z),
+        max_distance_m: fail_state.map(|_| max_dist),
+        contact_vertical_speed_m_s: contact.map(|c| c.velocity.z),
+        contact_horizontal_speed_m_s: contact.map(|c| c.velocity.xy().norm()),
+        contact_tilt_deg: contact.map(|c| c.tilt().to_degrees()),
+        contact_miss_m: miss,
+        landing_error_m: if landed { miss } else { None },
+        touchdown_speed_m_s: if landed {
+            contact.map(|c| c.velocity.z)
+        } else {
+            None
+        },
+        flight_s: t_us as f64 * 1e-6,
+        terminated_by_tilt,
+    }
+}
