@@ -23,6 +23,8 @@ enum Command {
     Daemon(app::daemon::DaemonArgs),
     /// The simulated vehicle on MAVLink over UDP.
     Sitl(app::sitl::SitlArgs),
+    /// Monte Carlo over sampled failures on the realistic plant (`merge` joins shard outputs).
+    Campaign(app::campaign::CampaignArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,6 +42,7 @@ fn main() -> std::process::ExitCode {
         Command::Sitl(a) => app::sitl::main(a),
         Command::Daemon(a) => app::daemon::main(a),
         Command::Demo(a) => app::demo::main(a),
+        Command::Campaign(a) => app::campaign::main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,4 +1,5 @@
 //! The imperative shell: command-line entry points. They own no control logic.
+pub mod campaign;
 pub mod daemon;
 pub mod daemon_config;
 pub mod demo;

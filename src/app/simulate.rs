@@ -37,6 +37,9 @@ pub struct SimArgs {
 }
 
 pub fn main(args: SimArgs) -> anyhow::Result<()> {
+    if crate::sim::campaign::replay::ReplayFile::is_one(&args.scenario) {
+        return replay(&args);
+    }
     let scenario = Scenario::load_with(&args.scenario, &args.sets)?;
     tracing::info!(scenario = %scenario.name, pair = scenario.pair().label(), "running");
     let runs: Vec<_> = args
@@ -63,5 +66,41 @@ pub fn main(args: SimArgs) -> anyhow::Result<()> {
         );
     }
     println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// A campaign's worst-case file: fly the run again, check it is the recorded one, write the flight.
+fn replay(args: &SimArgs) -> anyhow::Result<()> {
+    use crate::sim::campaign::replay::ReplayFile;
+    let f = ReplayFile::load(&args.scenario, &args.sets)?;
+    let (r, same, trace) = f.replay();
+    std::fs::create_dir_all(&args.out)?;
+    std::fs::write(args.out.join("flight.csv"), ReplayFile::csv(&trace))?;
+    std::fs::write(
+        args.out.join("result.json"),
+        serde_json::to_string_pretty(&r)? + "\n",
+    )?;
+    let run = &f.campaign_run;
+    println!(
+        "campaign {} run {}: motor {} {} at {:.2} s after the set point: {}",
+        run.spec.name,
+        run.inputs.index,
+        run.inputs.motor,
+        run.inputs.kind.name(),
+        run.inputs.failure_after_s,
+        r.outcome.name()
+    );
+    println!(
+        "  {}",
+        if same {
+            "identical to the campaign's result"
+        } else {
+            "DIFFERS from the campaign's result"
+        }
+    );
+    println!("wrote {}", args.out.display());
+    if !same {
+        anyhow::bail!("the replay differs from the recorded run");
+    }
     Ok(())
 }

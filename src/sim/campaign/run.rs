@@ -102,7 +102,26 @@ fn sub_seed(seed: u64, k: u64) -> u64 {
     Rng::stream(seed, k).next_u64()
 }
 
+/// One control period of a traced run (the replay writes them as CSV).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TracePoint {
+    pub t_s: f64,
+    pub truth: State,
+    pub estimate: State,
+    pub command: [f64; 4],
+    pub speeds: [f64; 4],
+    pub mode: Mode,
+}
+
 pub fn fly(spec: &Spec, inp: &RunInputs) -> RunResult {
+    fly_traced(spec, inp, None)
+}
+
+pub fn fly_traced(
+    spec: &Spec,
+    inp: &RunInputs,
+    mut trace: Option<&mut Vec<TracePoint>>,
+) -> RunResult {
     let ctrl = &spec.controller.vehicle;
     let plant_vehicle = inp.mismatch.apply(ctrl);
     let start = State {
@@ -233,6 +252,16 @@ pub fn fly(spec: &Spec, inp: &RunInputs) -> RunResult {
         };
         let (cmd, ev) = sup.step(t_us, &est);
         on_events(&ev);
+        if let Some(tr) = trace.as_mut() {
+            tr.push(TracePoint {
+                t_s: t_us as f64 * 1e-6,
+                truth,
+                estimate: est,
+                command: cmd.speeds,
+                speeds: *plant.rotor_speeds(),
+                mode: sup.mode(),
+            });
+        }
         if terminated && !plant.on_ground() {
             break;
         }

@@ -77,7 +77,8 @@ pub fn sample(spec: &Spec, seed: u64, index: u64) -> RunInputs {
     let wind_toward_deg = draw(&mut r, &s.wind_toward_deg);
     let gust_m_s = draw(&mut r, &s.gust_m_s);
     let latency_s = draw(&mut r, &s.latency_s);
-    let noise_seed = r.next_u64();
+    // 63 bits: TOML integers (the worst-case files) are signed.
+    let noise_seed = r.next_u64() >> 1;
     let b = s.mismatch.as_array();
     let f = b.map(|h| 1.0 + h * (2.0 * r.uniform() - 1.0));
     RunInputs {
