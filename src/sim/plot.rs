@@ -35,7 +35,7 @@ pub struct RunSeries<'a> {
 
 const WIDTH: u32 = 1200;
 const HEIGHT: u32 = 900;
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const LINE_WIDTH: u32 = 2;
 
 static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
@@ -78,7 +78,7 @@ pub fn draw_all(out_dir: &Path, runs: &[RunSeries]) -> Result<()> {
 }
 
 /// Registers the embedded font once per process; plotters' font table is global.
-fn ensure_font() -> Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok =
         *REGISTERED.get_or_init(|| register_font(FONT, FontStyle::Normal, DEJAVU_SANS).is_ok());
