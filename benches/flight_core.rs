@@ -57,5 +57,27 @@ fn whole_run(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, law_step, whole_run);
+/// One 60 s emergency flight on the full realistic plant (1 kHz plant with motor lag, wind and
+/// mismatch; 100 Hz supervisor fed by the noisy, late estimate and noisy ESC telemetry): hover,
+/// motor 2 off at t = 2 s, the landing from 28 m, cut at 60 s.
+fn realistic_flight(c: &mut Criterion) {
+    use birotor::sim::campaign::{run::fly, sample::sample, spec::Spec};
+    let mut spec = Spec::load(std::path::Path::new("config/campaign.toml"), &[]).expect("spec");
+    spec.outcome.timeout_s = 58.0;
+    let mut inp = sample(&spec, 1, 0);
+    inp.start_m = [0.0, 0.0, -28.0];
+    inp.setpoint_m = inp.start_m;
+    inp.failure_after_s = 0.0;
+    inp.motor = 2;
+    inp.kind = birotor::sim::campaign::spec::FailKind::Off;
+    inp.wind_m_s = 0.3;
+    inp.gust_m_s = 0.3;
+    let r = fly(&spec, &inp);
+    eprintln!("realistic flight: {:?} after {:.2} s", r.outcome, r.flight_s);
+    c.bench_function("realistic emergency flight 60 s", |b| {
+        b.iter(|| std::hint::black_box(fly(&spec, std::hint::black_box(&inp))))
+    });
+}
+
+criterion_group!(benches, law_step, whole_run, realistic_flight);
 criterion_main!(benches);

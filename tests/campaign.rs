@@ -226,3 +226,32 @@ fn the_nominal_spec_flies_without_failures() {
         && r.result.detection_latency_ms.is_none()
         && (r.result.flight_s - 62.0).abs() < 0.02 || r.result.outcome.name() != "flying"));
 }
+
+#[test]
+fn the_sitl_flies_the_realistic_plant_when_asked() {
+    use birotor::sim::plant_model::PlantModel;
+    use birotor::sim::vehicle::{SimVehicle, SitlScenario};
+    let mut scn =
+        SitlScenario::load(Path::new("config/sitl-hover.toml"), &[]).expect("sitl-hover.toml");
+    let ideal = SimVehicle::new(&scn);
+    assert_eq!(ideal.measured(), ideal.state());
+    scn.plant = Some(PlantModel::load(Path::new("config/realistic.toml"), &[]).expect("realistic"));
+    let mut v = SimVehicle::new(&scn);
+    let w = 540.0;
+    let mut ideal = SimVehicle::new(&SitlScenario {
+        plant: None,
+        ..scn.clone()
+    });
+    for _ in 0..50 {
+        v.advance(&[w; 4]);
+        ideal.advance(&[w; 4]);
+    }
+    // Estimate noise: the state sent differs from the truth by centimetres, not metres.
+    let d = (v.measured().position - v.state().position).norm();
+    assert!(d > 0.0 && d < 0.5, "{d}");
+    assert_eq!(ideal.measured(), ideal.state());
+    // Wind and mismatch move the truth itself away from the ideal plant's.
+    assert_ne!(v.state().position, ideal.state().position);
+    // ESC noise: speeds are no longer the plant's exactly.
+    assert_ne!(v.esc().speed_rad_s, *v.plant().rotor_speeds());
+}

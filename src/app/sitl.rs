@@ -45,6 +45,10 @@ pub struct SitlArgs {
     /// Stop after this much vehicle time (s).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Realistic plant effects (e.g. config/realistic.toml): motor lag, estimate noise and
+    /// latency, wind, model mismatch, ESC noise. Default: the scenario's (none: ideal).
+    #[arg(long)]
+    pub plant: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
 }
@@ -80,7 +84,10 @@ pub struct SitlReport {
 }
 
 pub fn main(a: SitlArgs) -> anyhow::Result<()> {
-    let scn = SitlScenario::load(&a.scenario, &a.sets)?;
+    let mut scn = SitlScenario::load(&a.scenario, &a.sets)?;
+    if let Some(p) = &a.plant {
+        scn.plant = Some(crate::sim::plant_model::PlantModel::load(p, &[])?);
+    }
     let link: Endpoint = match a.link {
         Some(e) => e,
         None => scn.links.link.parse().context("links.link")?,
@@ -467,7 +474,7 @@ impl Sitl {
         if self.veh.signal_cut {
             return;
         }
-        let s = *self.veh.state();
+        let s = *self.veh.measured();
         let esc = self.veh.esc();
         let (rpm, volt, amp) = (esc.speed_rad_s, esc.voltage_v, esc.current_a);
         self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s)))

@@ -5,6 +5,10 @@ use crate::config::{non_negative, ConfigError, KeyError, Validate};
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
+use crate::sim::estimate::Estimator;
+use crate::sim::plant_model::PlantModel;
+use crate::sim::rng::Rng;
+use crate::sim::wind::Wind;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -26,6 +30,10 @@ pub struct SitlScenario {
     #[serde(default)]
     pub failures: Vec<ScheduledFailure>,
     pub vehicle: Vehicle,
+    /// Realistic plant effects (`birotor sitl --plant config/realistic.toml`, or a `[plant]`
+    /// table here); none: the ideal plant.
+    #[serde(default)]
+    pub plant: Option<PlantModel>,
 }
 
 fn yes() -> bool {
@@ -103,6 +111,9 @@ impl Validate for SitlScenario {
                 ));
             }
         }
+        if let Some(p) = &self.plant {
+            p.validate().map_err(|e| e.within("plant"))?;
+        }
         self.vehicle.validate().map_err(|e| e.within("vehicle"))
     }
 }
@@ -172,18 +183,46 @@ pub struct SimVehicle {
     was_on_ground: bool,
     /// ESC_INFO must go out now (a flag changed).
     pub flags_changed: bool,
+    /// Realistic effects: the estimate sent instead of the truth, wind, ESC noise.
+    estimator: Option<Estimator>,
+    measured: State,
+    wind: Option<Wind>,
+    esc_noise: Option<(crate::sim::esc::EscModel, Rng)>,
+    esc_reading: Option<EscReading>,
 }
 
 impl SimVehicle {
     pub fn new(s: &SitlScenario) -> Self {
-        let mut plant = Plant::new(s.vehicle.clone(), s.initial.state(), s.ground);
+        let pm = s.plant.clone().unwrap_or_default();
+        let truth = match pm.mismatch {
+            Some(f) => f.apply(&s.vehicle),
+            None => s.vehicle.clone(),
+        };
+        let mut plant = Plant::new(truth.clone(), s.initial.state(), s.ground);
+        if let Some(d) = pm.motor {
+            plant.set_motor_dynamics(Some(d));
+            if !plant.on_ground() {
+                // Start airborne at the hover speed, not from rest.
+                let w = (truth.weight_n() / (4.0 * truth.thrust_coefficient_n_s2)).sqrt();
+                plant.set_rotor_speeds([w; 4]);
+            }
+        }
         for &m in &s.failed_motors {
             plant.set_health(usize::from(m - 1), MotorHealth::Off);
         }
         let mut schedule = s.failures.clone();
         schedule.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
         let was_on_ground = plant.on_ground();
+        let seed = pm.seed;
+        let measured = *plant.state();
         Self {
+            estimator: pm
+                .estimate
+                .map(|m| Estimator::new(m, s.rates.plant_period_s(), seed)),
+            measured,
+            wind: pm.wind.map(|w| Wind::new(w, seed.wrapping_add(1))),
+            esc_noise: pm.esc.map(|m| (m, Rng::new(seed.wrapping_add(2)))),
+            esc_reading: None,
             plant,
             t_us: 0,
             period_us: 1_000_000 / u64::from(s.rates.control_hz),
@@ -209,6 +248,10 @@ impl SimVehicle {
     pub fn plant(&self) -> &Plant {
         &self.plant
     }
+    /// The state the controller is sent: the truth, or the realistic plant's estimate of it.
+    pub fn measured(&self) -> &State {
+        &self.measured
+    }
 
     /// Apply `command` (rad/s) over one control period; scheduled failures due now take effect
     /// first.
@@ -222,10 +265,33 @@ impl SimVehicle {
             self.next += 1;
             self.set(f.motor, f.kind, &mut ev);
         }
-        for _ in 0..self.ratio {
+        for j in 0..self.ratio {
+            if let Some(w) = self.wind.as_mut() {
+                self.plant
+                    .set_wind(w.at(self.t_us as f64 * 1e-6 + j as f64 * self.dt_plant));
+            }
             self.plant.step(command, self.dt_plant);
+            if let Some(e) = self.estimator.as_mut() {
+                e.record(self.plant.state());
+            }
         }
         self.t_us += self.period_us;
+        let dt = self.period_us as f64 * 1e-6;
+        self.measured = match self.estimator.as_mut() {
+            Some(e) => e.measure(self.plant.state(), dt),
+            None => *self.plant.state(),
+        };
+        self.esc_reading = None;
+        if self.esc_noise.is_some() {
+            let mut r = self.exact_esc();
+            if let Some((m, rng)) = self.esc_noise.as_mut() {
+                for i in 0..4 {
+                    r.speed_rad_s[i] = (r.speed_rad_s[i] + m.rpm_noise_rad_s * rng.normal()).max(0.0);
+                    r.current_a[i] = (r.current_a[i] + m.current_noise_a * rng.normal()).max(0.0);
+                }
+            }
+            self.esc_reading = Some(r);
+        }
         let on = self.plant.on_ground();
         if on && !self.was_on_ground {
             let p = self.plant.state().position;
@@ -297,8 +363,12 @@ impl SimVehicle {
         Ok(ev)
     }
 
-    /// ESC telemetry now.
+    /// ESC telemetry now (with the realistic plant's noise).
     pub fn esc(&self) -> EscReading {
+        self.esc_reading.unwrap_or_else(|| self.exact_esc())
+    }
+
+    fn exact_esc(&self) -> EscReading {
         let h = self.plant.health();
         let v = self.plant.vehicle().esc.voltage_v;
         let generic = crate::link::dialect::EscFailureFlags::ESC_FAILURE_GENERIC.bits();
