@@ -73,7 +73,10 @@ fn realistic_flight(c: &mut Criterion) {
     inp.wind_m_s = 0.3;
     inp.gust_m_s = 0.3;
     let r = fly(&spec, &inp);
-    eprintln!("realistic flight: {:?} after {:.2} s", r.outcome, r.flight_s);
+    eprintln!(
+        "realistic flight: {:?} after {:.2} s",
+        r.outcome, r.flight_s
+    );
     c.bench_function("realistic emergency flight 60 s", |b| {
         b.iter(|| std::hint::black_box(fly(&spec, std::hint::black_box(&inp))))
     });

@@ -10,10 +10,18 @@ const BIN: &str = env!("CARGO_BIN_EXE_birotor");
 
 fn campaign(spec: &str, runs: u64, out: &Path, extra: &[&str], env: &[(&str, String)]) {
     let mut c = Command::new(BIN);
-    c.args(["campaign", "--spec", spec, "--runs", &runs.to_string(), "--seed", "7"])
-        .arg("--out")
-        .arg(out)
-        .args(extra);
+    c.args([
+        "campaign",
+        "--spec",
+        spec,
+        "--runs",
+        &runs.to_string(),
+        "--seed",
+        "7",
+    ])
+    .arg("--out")
+    .arg(out)
+    .args(extra);
     for (k, v) in env {
         c.env(k, v);
     }
@@ -68,20 +76,31 @@ fn the_same_seed_gives_the_same_rows_whatever_the_jobs_and_shards() {
     campaign(SPEC, RUNS, &two, &["--jobs", "2"], &[]);
     let single = rows(&one);
     assert_eq!(single.len(), RUNS as usize);
-    assert!(single.windows(2).all(|w| w[0].inputs.index + 1 == w[1].inputs.index));
+    assert!(single
+        .windows(2)
+        .all(|w| w[0].inputs.index + 1 == w[1].inputs.index));
     assert_eq!(single, rows(&two));
 
     // Four shards by flag, each its own --out, merged: the single run's rows in index order.
     let dirs: Vec<PathBuf> = (0..4).map(|i| t.path().join(format!("s{i}"))).collect();
     for (i, d) in dirs.iter().enumerate() {
-        campaign(SPEC, RUNS, d, &["--shard", &format!("{i}/4"), "--jobs", "1"], &[]);
+        campaign(
+            SPEC,
+            RUNS,
+            d,
+            &["--shard", &format!("{i}/4"), "--jobs", "1"],
+            &[],
+        );
         assert_eq!(rows(d).len(), RUNS as usize / 4);
     }
     let merged = t.path().join("merged");
     merge(&dirs, &merged);
     assert_eq!(rows(&merged), single);
     let (a, b) = (summary(&one), summary(&merged));
-    assert_eq!((a.landed, a.crashed, a.fly_aways), (b.landed, b.crashed, b.fly_aways));
+    assert_eq!(
+        (a.landed, a.crashed, a.fly_aways),
+        (b.landed, b.crashed, b.fly_aways)
+    );
     assert_eq!(a.detection_latency_ms, b.detection_latency_ms);
 }
 
@@ -149,7 +168,11 @@ fn a_worst_case_replays_bit_identically() {
         .output()
         .expect("sim");
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(stdout.contains("identical"), "{stdout}");
     // And the replayed result is the row's, to the bit.
     let result: serde_json::Value =
@@ -224,7 +247,8 @@ fn the_nominal_spec_flies_without_failures() {
     assert_eq!(s.missed_detections, 0);
     assert!(rows(&out).iter().all(|r| r.inputs.motor == 0
         && r.result.detection_latency_ms.is_none()
-        && (r.result.flight_s - 62.0).abs() < 0.02 || r.result.outcome.name() != "flying"));
+        && (r.result.flight_s - 62.0).abs() < 0.02
+        || r.result.outcome.name() != "flying"));
 }
 
 #[test]
@@ -254,4 +278,51 @@ fn the_sitl_flies_the_realistic_plant_when_asked() {
     assert_ne!(v.state().position, ideal.state().position);
     // ESC noise: speeds are no longer the plant's exactly.
     assert_ne!(v.esc().speed_rad_s, *v.plant().rotor_speeds());
+}
+
+#[test]
+fn the_spec_files_load_and_differ_only_where_they_say() {
+    use birotor::sim::campaign::spec::Spec;
+    let load = |f: &str| Spec::load(Path::new(f), &[]).unwrap_or_else(|e| panic!("{f}: {e}"));
+    let real = load("config/campaign.toml");
+    let ideal = load("config/campaign-ideal.toml");
+    let nominal = load("config/campaign-nominal.toml");
+    assert!(!real.plant.is_ideal() && ideal.plant.is_ideal());
+    assert_eq!(real.controller, ideal.controller);
+    let mut s = ideal.sampler.clone();
+    s.wind_m_s = real.sampler.wind_m_s;
+    s.gust_m_s = real.sampler.gust_m_s;
+    s.latency_s = real.sampler.latency_s;
+    s.mismatch = real.sampler.mismatch;
+    assert_eq!(s, real.sampler);
+    assert_eq!(real.outcome, ideal.outcome);
+    assert!(nominal.sampler.failures.is_empty() && nominal.sampler.nominal.is_some());
+    assert_eq!(nominal.plant, real.plant);
+    // The controller compensates the nominal 10 ms, whatever latency a run draws.
+    assert_eq!(real.nominal_latency_s(), 0.01);
+    for (set, key) in [
+        ("sampler.mismatch.mass=1.5", "sampler.mismatch.mass"),
+        (
+            "plant.motor.rise_time_constant_s=0.0",
+            "plant.motor.rise_time_constant_s",
+        ),
+        ("sampler.latency_s=[0.02,0.0]", "sampler.latency_s"),
+        (
+            "plant.esc.dropout_probability=1.0",
+            "plant.esc.dropout_probability",
+        ),
+        ("sampler.motors=[5]", "sampler.motors"),
+    ] {
+        let e = Spec::load(Path::new("config/campaign.toml"), &[set.to_string()])
+            .expect_err(set)
+            .to_string();
+        assert!(e.contains(key), "{set}: {e}");
+    }
+    let e = Spec::load(
+        Path::new("config/campaign.toml"),
+        &["plant.wind.speed=3".into()],
+    )
+    .expect_err("unknown key")
+    .to_string();
+    assert!(e.contains("speed"), "{e}");
 }

@@ -98,9 +98,13 @@ pub fn resolve_shard(
         let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
         let count = num("SLURM_ARRAY_TASK_COUNT")?
             .context("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
-        (id.checked_sub(min).context("SLURM_ARRAY_TASK_ID < MIN")?, count)
+        (
+            id.checked_sub(min).context("SLURM_ARRAY_TASK_ID < MIN")?,
+            count,
+        )
     } else if let Some(i) = num("JOB_COMPLETION_INDEX")? {
-        let k = count_flag.context("JOB_COMPLETION_INDEX is set: give the count with --shard-count")?;
+        let k =
+            count_flag.context("JOB_COMPLETION_INDEX is set: give the count with --shard-count")?;
         (i, k)
     } else {
         (0, 1)
@@ -139,8 +143,10 @@ fn run(a: RunArgs) -> Result<()> {
             .par_iter()
             .map(|&i| {
                 let r = run_one(&spec, a.seed, i);
-                let l = landed.fetch_add(usize::from(r.result.outcome == Outcome::Landed), Ordering::Relaxed)
-                    + usize::from(r.result.outcome == Outcome::Landed);
+                let l = landed.fetch_add(
+                    usize::from(r.result.outcome == Outcome::Landed),
+                    Ordering::Relaxed,
+                ) + usize::from(r.result.outcome == Outcome::Landed);
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                 if let Some(b) = &bar {
                     b.set_message(format!("landed {:.1} %", 100.0 * l as f64 / d as f64));
@@ -243,14 +249,19 @@ fn merge(m: MergeArgs) -> Result<()> {
     for d in &m.dirs {
         let text = std::fs::read_to_string(d.join("spec.toml"))
             .with_context(|| format!("{}: spec.toml", d.display()))?;
-        let s: Spec = toml::from_str(&text).with_context(|| format!("{}/spec.toml", d.display()))?;
+        let s: Spec =
+            toml::from_str(&text).with_context(|| format!("{}/spec.toml", d.display()))?;
         let sum: Summary = serde_json::from_str(
             &std::fs::read_to_string(d.join("summary.json"))
                 .with_context(|| format!("{}: summary.json", d.display()))?,
         )?;
         match (&spec, seed) {
             (Some(s0), Some(seed0)) if *s0 != s || seed0 != sum.seed => {
-                bail!("{}: another spec or seed than {}", d.display(), m.dirs[0].display())
+                bail!(
+                    "{}: another spec or seed than {}",
+                    d.display(),
+                    m.dirs[0].display()
+                )
             }
             _ => {}
         }
@@ -265,7 +276,10 @@ fn merge(m: MergeArgs) -> Result<()> {
         bail!("nothing to merge");
     };
     rows.sort_by_key(|r| r.inputs.index);
-    if let Some(w) = rows.windows(2).find(|w| w[0].inputs.index == w[1].inputs.index) {
+    if let Some(w) = rows
+        .windows(2)
+        .find(|w| w[0].inputs.index == w[1].inputs.index)
+    {
         bail!("run {} appears in two shards", w[0].inputs.index);
     }
     let summary = summarise(&spec.name, seed, [0, 1], &rows, wall, jobs);

@@ -355,7 +355,11 @@ mod tests {
 
     #[test]
     fn a_step_through_the_motor_lag_follows_its_rise_and_fall_constants() {
-        let mut p = Plant::new(pelican(), State::at_rest(Vector3::new(0.0, 0.0, -50.0)), false);
+        let mut p = Plant::new(
+            pelican(),
+            State::at_rest(Vector3::new(0.0, 0.0, -50.0)),
+            false,
+        );
         p.set_motor_dynamics(Some(lag()));
         p.set_rotor_speeds([300.0; 4]);
         // Up by 200 rad/s: after one rise time constant, 1 − e⁻¹ of the way (exact per step).
@@ -377,7 +381,11 @@ mod tests {
 
     #[test]
     fn the_rate_limit_caps_the_acceleration() {
-        let mut p = Plant::new(pelican(), State::at_rest(Vector3::new(0.0, 0.0, -50.0)), false);
+        let mut p = Plant::new(
+            pelican(),
+            State::at_rest(Vector3::new(0.0, 0.0, -50.0)),
+            false,
+        );
         p.set_motor_dynamics(Some(MotorDynamics {
             max_acceleration_rad_s2: 5000.0,
             ..lag()
@@ -390,7 +398,11 @@ mod tests {
     #[test]
     fn an_off_motor_with_dynamics_spins_down_and_still_lifts_while_it_turns() {
         let v = pelican();
-        let mut p = Plant::new(v.clone(), State::at_rest(Vector3::new(0.0, 0.0, -50.0)), false);
+        let mut p = Plant::new(
+            v.clone(),
+            State::at_rest(Vector3::new(0.0, 0.0, -50.0)),
+            false,
+        );
         p.set_motor_dynamics(Some(lag()));
         p.set_rotor_speeds([500.0; 4]);
         p.set_health(1, MotorHealth::Off);
@@ -416,11 +428,18 @@ mod tests {
         // yaw torque ρc·ω²·(k − 1) (motor 3 turns the same way as motor 1).
         let s = w * w;
         let q_dot = p.state().body_rates.y / dt;
-        let expect = v.arm_length_m * v.thrust_coefficient_n_s2 * s * (k - 1.0) / v.inertia_kg_m2[1];
-        assert!((q_dot - expect).abs() < 1e-3 * expect.abs(), "{q_dot} vs {expect}");
+        let expect =
+            v.arm_length_m * v.thrust_coefficient_n_s2 * s * (k - 1.0) / v.inertia_kg_m2[1];
+        assert!(
+            (q_dot - expect).abs() < 1e-3 * expect.abs(),
+            "{q_dot} vs {expect}"
+        );
         let r_dot = p.state().body_rates.z / dt;
         let expect = v.torque_coefficient_n_m_s2 * s * (k - 1.0) / v.inertia_kg_m2[2];
-        assert!((r_dot - expect).abs() < 1e-3 * expect.abs(), "{r_dot} vs {expect}");
+        assert!(
+            (r_dot - expect).abs() < 1e-3 * expect.abs(),
+            "{r_dot} vs {expect}"
+        );
         let n = v.esc.no_load_current_a;
         let i = p.motor_current_a(2);
         assert!((i - (n + k * (v.expected_current_a(w) - n))).abs() < 1e-12);

@@ -79,7 +79,8 @@ impl Escs {
     }
 
     fn lost(&mut self) -> bool {
-        if self.model.dropout_probability > 0.0 && self.rng.uniform() < self.model.dropout_probability
+        if self.model.dropout_probability > 0.0
+            && self.rng.uniform() < self.model.dropout_probability
         {
             self.dropped += 1;
             return true;

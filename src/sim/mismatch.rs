@@ -74,7 +74,9 @@ impl Factors {
         p.thrust_coefficient_n_s2 *= self.thrust;
         p.torque_coefficient_n_m_s2 *= self.torque;
         p.arm_length_m *= self.arm;
-        p.translational_drag_n_s_m = v.translational_drag_n_s_m.map(|d| d * self.translational_drag);
+        p.translational_drag_n_s_m = v
+            .translational_drag_n_s_m
+            .map(|d| d * self.translational_drag);
         p.rotational_drag_n_m_s = v.rotational_drag_n_m_s.map(|d| d * self.rotational_drag);
         p
     }
@@ -110,9 +112,14 @@ mod tests {
             ..Factors::default()
         };
         let w = (v.weight_n() / (4.0 * v.thrust_coefficient_n_s2)).sqrt();
-        let mut p = Plant::new(f.apply(&v), State::at_rest(Vector3::new(0.0, 0.0, -10.0)), false);
-        p.step(&[w; 4], 1e-3);
-        let a = p.state().velocity.z / 1e-3;
+        let mut p = Plant::new(
+            f.apply(&v),
+            State::at_rest(Vector3::new(0.0, 0.0, -10.0)),
+            false,
+        );
+        // A short step, so that the drag on the speed gained is negligible (relative 1e-5).
+        p.step(&[w; 4], 1e-5);
+        let a = p.state().velocity.z / 1e-5;
         let expect = v.gravity_m_s2 * 0.1 / 1.1;
         assert!((a - expect).abs() < 1e-3 * expect, "{a} vs {expect}");
         assert_eq!(Factors::default().apply(&v), v);

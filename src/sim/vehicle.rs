@@ -286,7 +286,8 @@ impl SimVehicle {
             let mut r = self.exact_esc();
             if let Some((m, rng)) = self.esc_noise.as_mut() {
                 for i in 0..4 {
-                    r.speed_rad_s[i] = (r.speed_rad_s[i] + m.rpm_noise_rad_s * rng.normal()).max(0.0);
+                    r.speed_rad_s[i] =
+                        (r.speed_rad_s[i] + m.rpm_noise_rad_s * rng.normal()).max(0.0);
                     r.current_a[i] = (r.current_a[i] + m.current_noise_a * rng.normal()).max(0.0);
                 }
             }

@@ -111,14 +111,22 @@ mod tests {
         let mut w = Wind::new(model(3.0, 0.0), 1);
         let air = w.at(0.0);
         assert!((air - Vector3::new(0.0, 3.0, 0.0)).norm() < 1e-12, "{air}");
-        let mut p = Plant::new(v.clone(), State::at_rest(Vector3::new(0.0, 0.0, -10.0)), false);
+        let mut p = Plant::new(
+            v.clone(),
+            State::at_rest(Vector3::new(0.0, 0.0, -10.0)),
+            false,
+        );
         p.set_wind(air);
-        let dt = 1e-4;
+        // Short, so that the drag on the speed gained within the step is negligible (1e-5).
+        let dt = 1e-5;
         p.step(&[0.0; 4], dt);
         let a = p.state().velocity / dt;
         let expect_e = v.translational_drag_n_s_m[1] * 3.0 / v.mass_kg; // 3 m/s²
         assert!((a.y - expect_e).abs() < 1e-3 * expect_e, "{a}");
-        assert!(a.x.abs() < 1e-9 && (a.z - v.gravity_m_s2).abs() < 1e-9, "{a}");
+        assert!(
+            a.x.abs() < 1e-9 && (a.z - v.gravity_m_s2).abs() < 1e-3,
+            "{a}"
+        );
     }
 
     #[test]

@@ -35,7 +35,10 @@ pub fn badness(r: &Row) -> (u8, f64) {
     use run::Outcome::*;
     let x = &r.result;
     match x.outcome {
-        FlyAway => (4, x.max_distance_m.unwrap_or(0.0) + x.altitude_gain_m.unwrap_or(0.0)),
+        FlyAway => (
+            4,
+            x.max_distance_m.unwrap_or(0.0) + x.altitude_gain_m.unwrap_or(0.0),
+        ),
         Crashed => (3, x.contact_vertical_speed_m_s.unwrap_or(0.0)),
         Terminated => (2, x.max_tilt_deg.unwrap_or(0.0)),
         Landed | Flying => (

@@ -79,9 +79,21 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
     }
     let _ = writeln!(m, "\n| figure | p50 / p95 / p99 / max |\n|---|---|");
     let _ = writeln!(m, "| landing error | {} |", pct(&s.landing_error_m, "m"));
-    let _ = writeln!(m, "| touchdown speed | {} |", pct(&s.touchdown_speed_m_s, "m/s"));
-    let _ = writeln!(m, "| detection latency | {} |", pct(&s.detection_latency_ms, "ms"));
-    let _ = writeln!(m, "| max tilt after the failure | {} |", pct(&s.max_tilt_deg, "°"));
+    let _ = writeln!(
+        m,
+        "| touchdown speed | {} |",
+        pct(&s.touchdown_speed_m_s, "m/s")
+    );
+    let _ = writeln!(
+        m,
+        "| detection latency | {} |",
+        pct(&s.detection_latency_ms, "ms")
+    );
+    let _ = writeln!(
+        m,
+        "| max tilt after the failure | {} |",
+        pct(&s.max_tilt_deg, "°")
+    );
     let _ = writeln!(
         m,
         "| altitude gain, max | {} |",
@@ -89,20 +101,32 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
             .map(|x| format!("{x:.2} m"))
             .unwrap_or("—".into())
     );
-    let _ = writeln!(m, "\n## By failure kind and motor\n\n| group | runs | landed | rate |\n|---|---|---|---|");
+    let _ = writeln!(
+        m,
+        "\n## By failure kind and motor\n\n| group | runs | landed | rate |\n|---|---|---|---|"
+    );
     let mut groups: Vec<(String, Box<dyn Fn(&Row) -> bool>)> = Vec::new();
     for k in ["off", "prop", "partial", "none"] {
-        groups.push((format!("kind {k}"), Box::new(move |r: &Row| r.inputs.kind.name() == k)));
+        groups.push((
+            format!("kind {k}"),
+            Box::new(move |r: &Row| r.inputs.kind.name() == k),
+        ));
     }
     for mo in 1..=4u8 {
-        groups.push((format!("motor {mo}"), Box::new(move |r: &Row| r.inputs.motor == mo)));
+        groups.push((
+            format!("motor {mo}"),
+            Box::new(move |r: &Row| r.inputs.motor == mo),
+        ));
     }
     for (name, f) in &groups {
         let of: Vec<&Row> = rows.iter().filter(|r| f(r)).collect();
         if of.is_empty() {
             continue;
         }
-        let l = of.iter().filter(|r| r.result.outcome == Outcome::Landed).count();
+        let l = of
+            .iter()
+            .filter(|r| r.result.outcome == Outcome::Landed)
+            .count();
         let _ = writeln!(
             m,
             "| {name} | {} | {l} | {:.1} % |",
@@ -140,8 +164,14 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
             i.wind_m_s
         );
     }
-    let landed: Vec<&Row> = rows.iter().filter(|r| r.result.outcome == Outcome::Landed).collect();
-    let lost: Vec<&Row> = rows.iter().filter(|r| r.result.outcome != Outcome::Landed).collect();
+    let landed: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.result.outcome == Outcome::Landed)
+        .collect();
+    let lost: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.result.outcome != Outcome::Landed)
+        .collect();
     let _ = writeln!(
         m,
         "\n## Conditions at the failure: landed against lost runs (means)\n\n\
@@ -243,7 +273,9 @@ fn binned(
     let (lo, hi) = rows
         .iter()
         .filter_map(get)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
     if !(lo.is_finite() && hi > lo) {
         return stacked(area, title, &[String::from("all")], rows, &|_| Some(0));
     }
@@ -261,19 +293,45 @@ fn outcomes_png(path: &Path, rows: &[Row]) -> Result<()> {
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(850);
     let panels = top.split_evenly((2, 3));
-    binned(&panels[0], "speed at the failure (m/s)", rows, |r| r.result.failure_speed_m_s, 8)?;
-    binned(&panels[1], "tilt at the failure (°)", rows, |r| r.result.failure_tilt_deg, 8)?;
-    binned(&panels[2], "altitude at the failure (m)", rows, |r| r.result.failure_altitude_m, 8)?;
+    binned(
+        &panels[0],
+        "speed at the failure (m/s)",
+        rows,
+        |r| r.result.failure_speed_m_s,
+        8,
+    )?;
+    binned(
+        &panels[1],
+        "tilt at the failure (°)",
+        rows,
+        |r| r.result.failure_tilt_deg,
+        8,
+    )?;
+    binned(
+        &panels[2],
+        "altitude at the failure (m)",
+        rows,
+        |r| r.result.failure_altitude_m,
+        8,
+    )?;
     let motors: Vec<String> = (1..=4).map(|m| format!("motor {m}")).collect();
     stacked(&panels[3], "failed motor", &motors, rows, &|r| {
-        (1..=4).contains(&r.inputs.motor).then(|| usize::from(r.inputs.motor - 1))
+        (1..=4)
+            .contains(&r.inputs.motor)
+            .then(|| usize::from(r.inputs.motor - 1))
     })?;
     let kinds = ["off", "prop", "partial"];
     let labels: Vec<String> = kinds.iter().map(|k| k.to_string()).collect();
     stacked(&panels[4], "failure kind", &labels, rows, &|r| {
         kinds.iter().position(|k| *k == r.inputs.kind.name())
     })?;
-    binned(&panels[5], "climb rate at the failure (m/s)", rows, |r| r.result.failure_climb_m_s, 8)?;
+    binned(
+        &panels[5],
+        "climb rate at the failure (m/s)",
+        rows,
+        |r| r.result.failure_climb_m_s,
+        8,
+    )?;
     for (k, (o, c)) in CLASSES.iter().enumerate() {
         let x = 300 + 250 * k as i32;
         bottom.draw(&Rectangle::new([(x, 15), (x + 30, 35)], c.filled()))?;
@@ -285,7 +343,11 @@ fn outcomes_png(path: &Path, rows: &[Row]) -> Result<()> {
 
 fn histogram(area: &Area, title: &str, values: &[f64], bins: usize) -> Result<()> {
     let hi = values.iter().copied().fold(0.0f64, f64::max).max(1e-9);
-    let lo = values.iter().copied().fold(f64::INFINITY, f64::min).min(0.0);
+    let lo = values
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min)
+        .min(0.0);
     let w = (hi - lo) / bins as f64;
     let mut c = vec![0usize; bins];
     for v in values {
@@ -305,7 +367,10 @@ fn histogram(area: &Area, title: &str, values: &[f64], bins: usize) -> Result<()
         .draw()?;
     chart.draw_series(c.iter().enumerate().map(|(i, n)| {
         let x0 = lo + i as f64 * w;
-        Rectangle::new([(x0, 0.0), (x0 + w * 0.95, *n as f64)], RGBColor(31, 119, 180).filled())
+        Rectangle::new(
+            [(x0, 0.0), (x0 + w * 0.95, *n as f64)],
+            RGBColor(31, 119, 180).filled(),
+        )
     }))?;
     Ok(())
 }
@@ -315,9 +380,24 @@ fn histograms_png(path: &Path, rows: &[Row]) -> Result<()> {
     root.fill(&WHITE)?;
     let p = root.split_evenly((1, 3));
     let v = |g: fn(&Row) -> Option<f64>| rows.iter().filter_map(g).collect::<Vec<f64>>();
-    histogram(&p[0], "landing error (m)", &v(|r| r.result.landing_error_m), 30)?;
-    histogram(&p[1], "touchdown speed (m/s)", &v(|r| r.result.touchdown_speed_m_s), 30)?;
-    histogram(&p[2], "detection latency (ms)", &v(|r| r.result.detection_latency_ms), 30)?;
+    histogram(
+        &p[0],
+        "landing error (m)",
+        &v(|r| r.result.landing_error_m),
+        30,
+    )?;
+    histogram(
+        &p[1],
+        "touchdown speed (m/s)",
+        &v(|r| r.result.touchdown_speed_m_s),
+        30,
+    )?;
+    histogram(
+        &p[2],
+        "detection latency (ms)",
+        &v(|r| r.result.detection_latency_ms),
+        30,
+    )?;
     root.present()?;
     Ok(())
 }

@@ -196,7 +196,8 @@ pub fn fly_traced(
                     goal = Vector3::new(goal.x + r * cs, goal.y + r * sn, -alt);
                 }
             }
-            let dz = (goal.z - target_z).clamp(-s.max_climb_m_s * dt_control, s.max_climb_m_s * dt_control);
+            let dz = (goal.z - target_z)
+                .clamp(-s.max_climb_m_s * dt_control, s.max_climb_m_s * dt_control);
             target_z += dz;
             if sup.mode() == Mode::Nominal {
                 sup.set_target(Vector3::new(goal.x, goal.y, target_z));
@@ -220,9 +221,8 @@ pub fn fly_traced(
             for e in evs.iter() {
                 match e {
                     Event::Failure { detection, .. } => {
-                        let right = failing
-                            && detection.motor == inp.motor
-                            && detection.time_us >= fail_us;
+                        let right =
+                            failing && detection.motor == inp.motor && detection.time_us >= fail_us;
                         if right {
                             detection_us.get_or_insert(detection.time_us);
                         } else {

@@ -148,7 +148,10 @@ pub struct OutcomeRules {
 fn range(key: &str, r: &Range) -> Result<(), KeyError> {
     crate::config::finite(key, r)?;
     if r[0] > r[1] {
-        return Err(KeyError::new(key, format!("must be [lo, hi] with lo <= hi, got {r:?}")));
+        return Err(KeyError::new(
+            key,
+            format!("must be [lo, hi] with lo <= hi, got {r:?}"),
+        ));
     }
     Ok(())
 }
@@ -159,7 +162,10 @@ impl Validate for Sampler {
         non_negative("start_radius_m", self.start_radius_m)?;
         range("start_altitude_m", &self.start_altitude_m)?;
         if self.start_altitude_m[0] <= 0.0 {
-            return Err(KeyError::new("start_altitude_m", "must start above the ground"));
+            return Err(KeyError::new(
+                "start_altitude_m",
+                "must start above the ground",
+            ));
         }
         range("heading_deg", &self.heading_deg)?;
         non_negative("setpoint_radius_m", self.setpoint_radius_m)?;
@@ -178,7 +184,10 @@ impl Validate for Sampler {
                     "\"none\" is written as an empty list",
                 ));
             }
-            range(&format!("failures[{i}].thrust_fraction"), &f.thrust_fraction)?;
+            range(
+                &format!("failures[{i}].thrust_fraction"),
+                &f.thrust_fraction,
+            )?;
             if f.thrust_fraction[0] < 0.0 || f.thrust_fraction[1] > 1.0 {
                 return Err(KeyError::new(
                     format!("failures[{i}].thrust_fraction"),
@@ -222,7 +231,10 @@ impl Validate for OutcomeRules {
         positive("fly_away_distance_m", self.fly_away_distance_m)?;
         positive("timeout_s", self.timeout_s)?;
         positive("landed_vertical_speed_m_s", self.landed_vertical_speed_m_s)?;
-        positive("landed_horizontal_speed_m_s", self.landed_horizontal_speed_m_s)?;
+        positive(
+            "landed_horizontal_speed_m_s",
+            self.landed_horizontal_speed_m_s,
+        )?;
         positive("landed_tilt_deg", self.landed_tilt_deg)
     }
 }

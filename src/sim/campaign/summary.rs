@@ -123,7 +123,11 @@ pub fn summarise(
         flying: count(Outcome::Flying),
         missed_detections: rows.iter().filter(|r| r.result.missed).count(),
         false_alarms: rows.iter().filter(|r| r.result.false_alarm).count(),
-        success_rate: if n == 0 { 0.0 } else { landed as f64 / n as f64 },
+        success_rate: if n == 0 {
+            0.0
+        } else {
+            landed as f64 / n as f64
+        },
         success_rate_ci95: wilson(landed, n),
         landing_error_m: percentiles(rows.iter().filter_map(|r| r.result.landing_error_m)),
         touchdown_speed_m_s: percentiles(rows.iter().filter_map(|r| r.result.touchdown_speed_m_s)),
@@ -161,7 +165,10 @@ mod tests {
     fn wilson_interval_matches_the_textbook() {
         // 8 of 10: Wilson 95 % is [0.490, 0.943] (e.g. Newcombe 1998, table I method 3).
         let [lo, hi] = wilson(8, 10);
-        assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
         let [lo, hi] = wilson(0, 10);
         assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-3, "{hi}");
     }

@@ -194,14 +194,17 @@ fn schema(cols: &[Column]) -> Result<Type> {
         };
         fields.push(Arc::new(b.with_repetition(rep).build()?));
     }
-    Ok(Type::group_type_builder("run").with_fields(fields).build()?)
+    Ok(Type::group_type_builder("run")
+        .with_fields(fields)
+        .build()?)
 }
 
 /// Write the rows (already in run-index order).
 pub fn write(path: &Path, rows: &[Row]) -> Result<()> {
     let cols = columns()?;
     let flat: Vec<Vec<(Vec<String>, Value)>> = rows.iter().map(flatten).collect::<Result<_>>()?;
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let props = Arc::new(WriterProperties::builder().build());
     let mut w = SerializedFileWriter::new(file, Arc::new(schema(&cols)?), props)?;
     // One row group per 100,000 rows keeps memory bounded on big merges.
