@@ -105,7 +105,8 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
         m,
         "\n## By failure kind and motor\n\n| group | runs | landed | rate |\n|---|---|---|---|"
     );
-    let mut groups: Vec<(String, Box<dyn Fn(&Row) -> bool>)> = Vec::new();
+    type Filter = Box<dyn Fn(&Row) -> bool>;
+    let mut groups: Vec<(String, Filter)> = Vec::new();
     for k in ["off", "prop", "partial", "none"] {
         groups.push((
             format!("kind {k}"),
