@@ -58,8 +58,9 @@ fn whole_run(c: &mut Criterion) {
 }
 
 /// One 60 s emergency flight on the full realistic plant (1 kHz plant with motor lag, wind and
-/// mismatch; 100 Hz supervisor fed by the noisy, late estimate and noisy ESC telemetry): hover,
-/// motor 2 off at t = 2 s, the landing from 28 m, cut at 60 s.
+/// gusts; 100 Hz supervisor fed by the noisy, late estimate and noisy ESC telemetry): hover,
+/// motor 2 off at t = 2 s, the landing from 28 m, cut at 60 s. No steady wind and no mismatch:
+/// with them the flight code does not last 60 s today (see README "Campaign").
 fn realistic_flight(c: &mut Criterion) {
     use birotor::sim::campaign::{run::fly, sample::sample, spec::Spec};
     let mut spec = Spec::load(std::path::Path::new("config/campaign.toml"), &[]).expect("spec");
@@ -70,8 +71,9 @@ fn realistic_flight(c: &mut Criterion) {
     inp.failure_after_s = 0.0;
     inp.motor = 2;
     inp.kind = birotor::sim::campaign::spec::FailKind::Off;
-    inp.wind_m_s = 0.3;
-    inp.gust_m_s = 0.3;
+    inp.wind_m_s = 0.0;
+    inp.gust_m_s = 0.5;
+    inp.mismatch = Default::default();
     let r = fly(&spec, &inp);
     eprintln!(
         "realistic flight: {:?} after {:.2} s",

@@ -43,13 +43,34 @@ impl crate::config::Validate for MotorDynamics {
 impl MotorDynamics {
     /// The speed after `dt` from `omega` toward `target`.
     pub fn advance(&self, omega: f64, target: f64, dt: f64, omega_max: f64) -> f64 {
-        let tau = if target > omega {
-            self.rise_time_constant_s
-        } else {
-            self.fall_time_constant_s
-        };
-        let lagged = target + (omega - target) * (-dt / tau).exp();
-        let d = self.max_acceleration_rad_s2 * dt;
+        self.step_factors(dt).advance(omega, target, omega_max)
+    }
+
+    /// The exact discretisation for a step of `dt` (computed once per step size).
+    pub fn step_factors(&self, dt: f64) -> LagStep {
+        LagStep {
+            dt,
+            rise: (-dt / self.rise_time_constant_s).exp(),
+            fall: (-dt / self.fall_time_constant_s).exp(),
+            max_change: self.max_acceleration_rad_s2 * dt,
+        }
+    }
+}
+
+/// A motor lag discretised for one step size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LagStep {
+    pub dt: f64,
+    rise: f64,
+    fall: f64,
+    max_change: f64,
+}
+
+impl LagStep {
+    pub fn advance(&self, omega: f64, target: f64, omega_max: f64) -> f64 {
+        let a = if target > omega { self.rise } else { self.fall };
+        let lagged = target + (omega - target) * a;
+        let d = self.max_change;
         (omega + (lagged - omega).clamp(-d, d)).clamp(0.0, omega_max)
     }
 }
@@ -77,6 +98,8 @@ pub struct Plant {
     counters: PlantCounters,
     /// Motor dynamics; None: rotors at their command at once (the ideal plant).
     dynamics: Option<MotorDynamics>,
+    /// `dynamics` discretised for the last step size.
+    lag: Option<LagStep>,
     /// Fraction of its thrust (and reaction torque) each propeller still gives.
     thrust_fraction: [f64; 4],
     /// Air velocity (NED) the drag acts against.
@@ -108,6 +131,7 @@ impl Plant {
             touchdown_speed: None,
             counters: PlantCounters::default(),
             dynamics: None,
+            lag: None,
             thrust_fraction: [1.0; 4],
             wind: Vector3::zeros(),
             first_contact: None,
@@ -117,6 +141,7 @@ impl Plant {
     /// Give the rotors their dynamics (None: instant).
     pub fn set_motor_dynamics(&mut self, d: Option<MotorDynamics>) {
         self.dynamics = d;
+        self.lag = None;
     }
     /// Start the rotors at these speeds (with dynamics, where the lag starts from).
     pub fn set_rotor_speeds(&mut self, w: [f64; 4]) {
@@ -188,6 +213,11 @@ impl Plant {
     pub fn step(&mut self, command: &[f64; 4], dt: f64) {
         let wmax = self.vehicle.max_rotor_speed_rad_s;
         let mut thrusting = [false; 4];
+        let lag = self.dynamics.map(|d| match self.lag {
+            Some(l) if l.dt == dt => l,
+            _ => d.step_factors(dt),
+        });
+        self.lag = lag;
         for i in 0..4 {
             let c = command[i];
             let w = if c.is_nan() {
@@ -199,14 +229,14 @@ impl Plant {
             } else {
                 c
             };
-            if let Some(d) = self.dynamics {
+            if let Some(l) = lag {
                 // A stopped motor is no longer driven: it spins down, its propeller still lifting.
                 let target = if self.health[i] == MotorHealth::Off {
                     0.0
                 } else {
                     w
                 };
-                self.speeds[i] = d.advance(self.speeds[i], target, dt, wmax);
+                self.speeds[i] = l.advance(self.speeds[i], target, wmax);
                 thrusting[i] = self.health[i] != MotorHealth::PropLost;
                 continue;
             }
