@@ -27,6 +27,10 @@ const SHIPPED: &[(&str, &str)] = &[
     ("laws-chapter.toml", "laws"),
     ("quad.toml", "quad"),
     ("detector.toml", "detector"),
+    ("realistic.toml", "plant"),
+    ("campaign.toml", "campaign"),
+    ("campaign-ideal.toml", "campaign"),
+    ("campaign-nominal.toml", "campaign"),
 ];
 
 #[test]
@@ -50,6 +54,8 @@ fn every_shipped_file_loads_as_what_it_is() {
             "laws" => config::load::<LawsConfig>(&path).map(|_| ()),
             "quad" => config::load::<QuadGains>(&path).map(|_| ()),
             "detector" => config::load::<DetectorConfig>(&path).map(|_| ()),
+            "plant" => birotor::sim::plant_model::PlantModel::load(&path, &[]).map(|_| ()),
+            "campaign" => birotor::sim::campaign::spec::Spec::load(&path, &[]).map(|_| ()),
             _ => unreachable!(),
         };
         r.unwrap_or_else(|e| panic!("{f} as {kind}: {e}"));
