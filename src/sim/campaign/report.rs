@@ -229,15 +229,15 @@ fn stacked(
         .margin(10)
         .x_label_area_size(40)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..n as f64, 0.0..1.0)?;
+        .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..1.0)?;
     let labels = labels.to_vec();
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(n + 1)
+        .x_labels(n)
         .x_label_formatter(&move |x| {
-            let i = (x - 0.5).round();
-            if (x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
                 labels.get(i as usize).cloned().unwrap_or_default()
             } else {
                 String::new()
@@ -255,7 +255,7 @@ fn stacked(
         for (k, (_, col)) in CLASSES.iter().enumerate() {
             let h = c[k] as f64 / total as f64;
             chart.draw_series(std::iter::once(Rectangle::new(
-                [(b as f64 + 0.1, y0), (b as f64 + 0.9, y0 + h)],
+                [(b as f64 - 0.4, y0), (b as f64 + 0.4, y0 + h)],
                 col.filled(),
             )))?;
             y0 += h;
