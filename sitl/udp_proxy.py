@@ -12,12 +12,36 @@ import argparse
 import random
 import select
 import socket
+import struct
 import threading
 import time
 
+ODOMETRY, HIL_ACTUATOR_CONTROLS = 331, 93
+
+
+def frames(datagram):
+    """(msgid, raw frame) of each MAVLink 2 frame in a datagram."""
+    out, i = [], 0
+    while i + 12 <= len(datagram) and datagram[i] == 0xFD:
+        n = 10 + datagram[i + 1] + 2 + (13 if datagram[i + 2] & 1 else 0)
+        out.append((int.from_bytes(datagram[i + 7:i + 10], "little"), datagram[i:i + n]))
+        i += n
+    return out
+
+
+def time_usec(frame):
+    """The first field of ODOMETRY and HIL_ACTUATOR_CONTROLS (MAVLink 2 trims trailing zeros)."""
+    payload = frame[10:10 + frame[1]]
+    return struct.unpack_from("<Q", payload.ljust(8, b"\0"))[0]
+
 
 class Proxy:
-    def __init__(self, to_port, listen_port=0, drop=0.0, seed=0, host="127.0.0.1"):
+    def __init__(self, to_port, listen_port=0, drop=0.0, seed=0, host="127.0.0.1",
+                 drop_once=None):
+        """`drop_once(msgid, frame)`: the first datagram holding a frame for which it is true
+        is dropped, once (recorded in `dropped`). Every ODOMETRY and HIL_ACTUATOR_CONTROLS that
+        arrives (dropped or not) is logged in `log` as (wall time, "state"/"command", msgid,
+        time_usec, frame)."""
         self.to = (host, to_port)
         self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # faces the SITL
         self.front.bind((host, listen_port))
@@ -29,6 +53,9 @@ class Proxy:
         self.sitl = None
         self.counts = {"up": 0, "up_dropped": 0, "down": 0, "down_dropped": 0, "injected": 0}
         self.latest = {}  # MAVLink 2 message id -> the latest frame of that id seen going up
+        self.drop_once = drop_once
+        self.dropped = None  # (msgid, time_usec, wall time) of the datagram drop_once took
+        self.log = []
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="udp-proxy", daemon=True)
@@ -46,13 +73,19 @@ class Proxy:
         self.back.sendto(data, self.to)
         self.counts["injected"] += 1
 
-    def _tap(self, data):
-        i = 0
-        while i + 12 <= len(data) and data[i] == 0xFD:
-            n = 10 + data[i + 1] + 2 + (13 if data[i + 2] & 1 else 0)
-            msg_id = int.from_bytes(data[i + 7:i + 10], "little")
-            self.latest[msg_id] = data[i:i + n]
-            i += n
+    def _pass(self, data, direction):
+        """Logs the frames of one datagram; False if drop_once takes it."""
+        now, keep = time.monotonic(), True
+        for msg_id, frame in frames(data):
+            if direction == "state":
+                self.latest[msg_id] = frame
+            if msg_id in (ODOMETRY, HIL_ACTUATOR_CONTROLS):
+                t = time_usec(frame)
+                self.log.append((now, direction, msg_id, t, frame))
+                if self.drop_once and self.dropped is None and self.drop_once(msg_id, frame):
+                    self.dropped = (msg_id, t, now)
+                    keep = False
+        return keep
 
     def _lost(self):
         with self._lock:
@@ -68,13 +101,16 @@ class Proxy:
                     continue
                 if s is self.front:
                     self.sitl = addr
-                    self._tap(data)
+                    if not self._pass(data, "state"):
+                        continue
                     if self._lost():
                         self.counts["up_dropped"] += 1
                     else:
                         self.counts["up"] += 1
                         self.back.sendto(data, self.to)
                 elif self.sitl is not None:
+                    if not self._pass(data, "command"):
+                        continue
                     if self._lost():
                         self.counts["down_dropped"] += 1
                     else:

@@ -3,24 +3,19 @@ when a datagram is lost (dropped on purpose by a proxy), the stale-state ladder 
 UNSUPPORTED ACK and command target filtering, and the tlog flushed on SIGINT/SIGTERM and read
 back."""
 import math
-import select
 import signal
-import socket
-import struct
-import threading
 import time
 import tomllib
 
 import pytest
 
 import birotor_mav as bm
-from conftest import HOVER, ROOT, free_udp_port
+from conftest import HOVER, ROOT
+from udp_proxy import HIL_ACTUATOR_CONTROLS, ODOMETRY, time_usec
 
 ACCEPTED = bm.mavlink.MAV_RESULT_ACCEPTED
 UNSUPPORTED = bm.mavlink.MAV_RESULT_UNSUPPORTED
 LOCKSTEP = ["--lockstep"]
-ODOMETRY = 331
-HIL_ACTUATOR_CONTROLS = 93
 
 
 def pelican():
@@ -35,101 +30,14 @@ def start_hovering(gcs, settle_s=1.0, timeout=30.0):
     gcs.wait_vehicle_time(gcs.t + settle_s, timeout)
 
 
-def frames(datagram):
-    """(msgid, payload) of each MAVLink 2 frame in a datagram (the programs send one a datagram,
-    but do not rely on it)."""
-    out, i = [], 0
-    while i + 12 <= len(datagram) and datagram[i] == 0xFD:
-        n, incompat = datagram[i + 1], datagram[i + 2]
-        msgid = int.from_bytes(datagram[i + 7:i + 10], "little")
-        out.append((msgid, datagram[i + 10:i + 10 + n]))
-        i += 12 + n + (13 if incompat & 1 else 0)
-    return out
-
-
-def time_usec(payload):
-    """The first field of ODOMETRY and HIL_ACTUATOR_CONTROLS (MAVLink 2 trims trailing zeros)."""
-    return struct.unpack_from("<Q", payload.ljust(8, b"\0"))[0]
-
-
-class DroppingProxy:
-    """Forwards datagrams between the sitl and the daemon's vehicle port, logs every ODOMETRY and
-    HIL_ACTUATOR_CONTROLS with its wall time, and drops the first datagram for which
-    `drop(msgid, payload)` is true, once."""
-
-    def __init__(self, daemon_port, drop):
-        self.daemon = ("127.0.0.1", daemon_port)
-        self.drop = drop
-        self.dropped = None  # (msgid, time_usec, wall time)
-        self.log = []  # (wall time, direction, msgid, time_usec, payload)
-        self.sitl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sitl_side.bind(("127.0.0.1", 0))
-        self.daemon_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.daemon_side.bind(("127.0.0.1", 0))
-        self.sitl_addr = None
-        self.running = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    @property
-    def port(self):
-        return self.sitl_side.getsockname()[1]
-
-    def _pass(self, data, direction):
-        now = time.monotonic()
-        keep = True
-        for msgid, payload in frames(data):
-            if msgid in (ODOMETRY, HIL_ACTUATOR_CONTROLS):
-                self.log.append((now, direction, msgid, time_usec(payload), payload))
-                if self.dropped is None and self.drop(msgid, payload):
-                    self.dropped = (msgid, time_usec(payload), now)
-                    keep = False
-        return keep
-
-    def _run(self):
-        while self.running:
-            ready, _, _ = select.select([self.sitl_side, self.daemon_side], [], [], 0.1)
-            for sock in ready:
-                try:
-                    data, addr = sock.recvfrom(65536)
-                except OSError:
-                    continue
-                if sock is self.sitl_side:
-                    self.sitl_addr = addr
-                    if self._pass(data, "state"):
-                        self.daemon_side.sendto(data, self.daemon)
-                elif self.sitl_addr is not None and self._pass(data, "command"):
-                    self.sitl_side.sendto(data, self.sitl_addr)
-
-    def close(self):
-        self.running = False
-        self.thread.join(2)
-        self.sitl_side.close()
-        self.daemon_side.close()
-
-
-def start_with_proxy(rig, drop):
-    proxy = DroppingProxy(rig.vehicle_port, drop)
-    rig.start_daemon(*LOCKSTEP)
-    rig.start_sitl_to(proxy.port, "--scenario", HOVER, *LOCKSTEP)
-    return proxy
-
-
 @pytest.fixture
 def proxy_rig(rig):
-    def start_sitl_to(port, *args):
-        return rig._start("sitl", ["sitl", "--link", f"udpout:127.0.0.1:{port}",
-                                   "--gcs", f"udpout:127.0.0.1:{rig.gcs_port}", *args])
-    rig.start_sitl_to = start_sitl_to
-    proxies = []
-
+    """The rig with a proxy on the vehicle link that drops one datagram, in lockstep."""
     def start(drop):
-        p = start_with_proxy(rig, drop)
-        proxies.append(p)
-        return p
+        rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=LOCKSTEP,
+                  proxy={"drop_once": drop})
+        return rig.proxy
     yield rig, start
-    for p in proxies:
-        p.close()
 
 
 @pytest.mark.parametrize("lost", ["state", "command"])
@@ -162,11 +70,14 @@ def test_lockstep_survives_a_lost_datagram(proxy_rig, lost):
     else:
         # The lost answer, then the answer to the re-sent state: the same command again.
         assert len(answers) >= 2, answers
-        assert answers[0][1] == answers[1][1], "the re-sent state got a different answer"
+        payload = [f[10:10 + f[1]] for _, f in answers[:2]]  # the sequence numbers differ
+        assert payload[0] == payload[1], "the re-sent state got a different answer"
     # Exactly one answer per accepted state elsewhere: no state after the loss went unanswered.
-    answered = {t for _, d, m, t, _ in proxy.log if m == HIL_ACTUATOR_CONTROLS}
-    sent = sorted({t for _, d, m, t, _ in proxy.log if m == ODOMETRY})
-    assert all(t in answered for t in sent[:-1]), "a state went unanswered"
+    log = list(proxy.log)  # one snapshot: the loop is still running
+    answered = {t for _, d, m, t, _ in log if m == HIL_ACTUATOR_CONTROLS}
+    sent = sorted({t for _, d, m, t, _ in log if m == ODOMETRY})
+    missing = [t for t in sent[:-1] if t not in answered]
+    assert not missing, f"states went unanswered: {missing[:5]} of {len(sent)}"
 
 
 def actuator_outputs(gcs):
