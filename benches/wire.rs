@@ -48,10 +48,7 @@ fn ep(s: &str) -> Endpoint {
 }
 
 fn rt() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("runtime")
+    birotor::app::runtime().expect("runtime")
 }
 
 /// SITL and daemon in one runtime on loopback; returns wall seconds and the daemon's report.

@@ -3,6 +3,11 @@
 //! A file may pull another in with `file = "other.toml"` inside a table and override any of its
 //! keys beside it; the merged table is then parsed strictly, so an unknown key anywhere is an error
 //! that names it.
+//!
+//! The shipped files are compiled in ([`embedded`]): a default path `config/NAME` that is not on
+//! disk reads the built-in copy, so the programs work from any folder.
+pub mod embedded;
+
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 
@@ -173,15 +178,130 @@ pub trait Validate {
     fn validate(&self) -> Result<(), KeyError>;
 }
 
-/// Read a TOML file into a table, resolving `file = "..."` includes relative to the file.
-pub fn load_table(path: &Path) -> Result<toml::Table, ConfigError> {
-    load_table_depth(path, 0)
+/// Where a configuration file's text comes from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Origin {
+    /// A file on disk (whatever is at the path: the file rules of [`read_text`] apply).
+    Disk(PathBuf),
+    /// A shipped file compiled into the binary, by its name in [`embedded::DIR`].
+    Embedded(&'static str),
 }
 
-fn load_table_depth(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
-    let mut table = read_raw(path, depth)?;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    resolve_includes(&mut table, dir, path, depth)?;
+impl Origin {
+    /// `path` itself if anything is there; else, for a default path `config/NAME` naming a
+    /// shipped file, the built-in copy. Any other missing path stays on disk, to fail naming it.
+    pub fn find(path: &Path) -> Origin {
+        let missing = matches!(
+            std::fs::symlink_metadata(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound
+        );
+        let shipped = || {
+            let mut parts = path
+                .components()
+                .filter(|c| !matches!(c, std::path::Component::CurDir));
+            match (parts.next(), parts.next(), parts.next()) {
+                (
+                    Some(std::path::Component::Normal(dir)),
+                    Some(std::path::Component::Normal(name)),
+                    None,
+                ) if dir == embedded::DIR => embedded::get(name.to_str()?),
+                _ => None,
+            }
+        };
+        match shipped().filter(|_| missing) {
+            Some(f) => Origin::Embedded(f.name),
+            None => Origin::Disk(path.to_path_buf()),
+        }
+    }
+
+    /// The path messages name: the file's, or `config/NAME` for a built-in one.
+    pub fn path(&self) -> PathBuf {
+        match self {
+            Origin::Disk(p) => p.clone(),
+            Origin::Embedded(name) => Path::new(embedded::DIR).join(name),
+        }
+    }
+
+    fn text(&self) -> Result<std::borrow::Cow<'static, str>, ConfigError> {
+        match self {
+            Origin::Disk(p) => read_text(p).map(Into::into),
+            Origin::Embedded(name) => {
+                embedded::get(name)
+                    .map(|f| f.text.into())
+                    .ok_or_else(|| ConfigError::Parse {
+                        path: self.path(),
+                        message: "not a built-in configuration file".into(),
+                    })
+            }
+        }
+    }
+
+    /// The file a `file = "name"` include in this one names: beside it on disk; among the
+    /// built-in files for a built-in one (an absolute path is on disk for both).
+    fn include(&self, name: &str) -> Result<Origin, ConfigError> {
+        let target = Path::new(name);
+        match self {
+            Origin::Disk(p) => Ok(Origin::Disk(
+                p.parent().unwrap_or(Path::new(".")).join(target),
+            )),
+            Origin::Embedded(_) if target.is_absolute() => Ok(Origin::Disk(target.into())),
+            Origin::Embedded(_) => {
+                let mut parts = target
+                    .components()
+                    .filter(|c| !matches!(c, std::path::Component::CurDir));
+                let file = match (parts.next(), parts.next()) {
+                    (Some(std::path::Component::Normal(n)), None) => {
+                        n.to_str().and_then(embedded::get)
+                    }
+                    _ => None,
+                };
+                file.map(|f| Origin::Embedded(f.name))
+                    .ok_or_else(|| ConfigError::Parse {
+                        path: Path::new(embedded::DIR).join(target),
+                        message: "not a built-in configuration file (an include in a built-in \
+                                  file names another built-in one: `birotor config list`)"
+                            .into(),
+                    })
+            }
+        }
+    }
+}
+
+/// Read a TOML file into a table, resolving `file = "..."` includes (see [`load_table_with`]).
+pub fn load_table(path: &Path) -> Result<toml::Table, ConfigError> {
+    load_table_with(path, &[])
+}
+
+/// The effective configuration at `path` (on disk, or the built-in copy of a default path not on
+/// disk, see [`Origin::find`]): the merged table after `--set` overrides and includes.
+pub fn load_table_with(path: &Path, sets: &[String]) -> Result<toml::Table, ConfigError> {
+    let origin = Origin::find(path);
+    if let Origin::Embedded(name) = origin {
+        tracing::info!(
+            "{} is not on disk: using the built-in {name} (`birotor config show` prints it)",
+            path.display()
+        );
+    }
+    load_origin(&origin, sets)
+}
+
+/// The merged table of one file: the overrides act as if written in it (so `laws.file=x.toml`
+/// swaps an include), then its includes are resolved.
+pub fn load_origin(origin: &Origin, sets: &[String]) -> Result<toml::Table, ConfigError> {
+    let mut table = read_raw(origin, 0)?;
+    for s in sets {
+        set(&mut table, s).map_err(|message| ConfigError::Parse {
+            path: origin.path(),
+            message: format!("--set {s}: {message}"),
+        })?;
+    }
+    resolve_includes(&mut table, origin, 0)?;
+    Ok(table)
+}
+
+fn load_table_depth(origin: &Origin, depth: usize) -> Result<toml::Table, ConfigError> {
+    let mut table = read_raw(origin, depth)?;
+    resolve_includes(&mut table, origin, depth)?;
     Ok(table)
 }
 
@@ -225,18 +345,18 @@ pub fn read_text(path: &Path) -> Result<String, ConfigError> {
     String::from_utf8(bytes).map_err(|_| refuse("not UTF-8 text".into()))
 }
 
-fn read_raw(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+fn read_raw(origin: &Origin, depth: usize) -> Result<toml::Table, ConfigError> {
     if depth > 8 {
         return Err(ConfigError::Parse {
-            path: path.to_path_buf(),
+            path: origin.path(),
             message: "`file` includes nest deeper than 8 levels".into(),
         });
     }
-    let text = read_text(path)?;
+    let text = origin.text()?;
     let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| ConfigError::Parse {
-            path: path.to_path_buf(),
+            path: origin.path(),
             message: e.to_string(),
         })?;
     Ok(table)
@@ -244,25 +364,24 @@ fn read_raw(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
 
 fn resolve_includes(
     table: &mut toml::Table,
-    dir: &Path,
-    origin: &Path,
+    origin: &Origin,
     depth: usize,
 ) -> Result<(), ConfigError> {
     // Inner includes first, so that what this file writes (included or not) overrides its base.
     for (_, v) in table.iter_mut() {
         if let toml::Value::Table(t) = v {
-            resolve_includes(t, dir, origin, depth)?;
+            resolve_includes(t, origin, depth)?;
         }
     }
     if let Some(v) = table.remove("file") {
         let Some(name) = v.as_str() else {
             return Err(ConfigError::Invalid {
-                path: origin.to_path_buf(),
+                path: origin.path(),
                 key: "file".into(),
                 message: "must be a string path".into(),
             });
         };
-        let base = load_table_depth(&dir.join(name), depth + 1)?;
+        let base = load_table_depth(&origin.include(name)?, depth + 1)?;
         let overrides = std::mem::replace(table, base);
         merge(table, overrides);
     }
@@ -305,16 +424,7 @@ pub fn load_with<T: DeserializeOwned + Validate>(
     path: &Path,
     sets: &[String],
 ) -> Result<T, ConfigError> {
-    // The overrides act as if written in the file, so `laws.file=other.toml` swaps an include.
-    let mut table = read_raw(path, 0)?;
-    for s in sets {
-        set(&mut table, s).map_err(|message| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: format!("--set {s}: {message}"),
-        })?;
-    }
-    resolve_includes(&mut table, path.parent().unwrap_or(Path::new(".")), path, 0)?;
-    parse(table, path)
+    parse(load_table_with(path, sets)?, path)
 }
 
 /// Apply one `dotted.key=value` override to a table.

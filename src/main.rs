@@ -25,6 +25,8 @@ enum Command {
     Sitl(app::sitl::SitlArgs),
     /// Monte Carlo over sampled failures on the realistic plant (`merge` joins shard outputs).
     Campaign(app::campaign::CampaignArgs),
+    /// The effective configuration (`show [NAME]`) and the built-in files (`list`).
+    Config(app::config_cmd::ConfigArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -43,6 +45,7 @@ fn main() -> std::process::ExitCode {
         Command::Daemon(a) => app::daemon::main(a),
         Command::Demo(a) => app::demo::main(a),
         Command::Campaign(a) => app::campaign::main(a),
+        Command::Config(a) => app::config_cmd::main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

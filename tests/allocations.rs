@@ -88,10 +88,7 @@ async fn fly(duration_s: f64) -> &'static str {
 
 #[test]
 fn no_heap_allocation_per_control_tick() {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("runtime");
+    let rt = birotor::app::runtime().expect("runtime");
     let count = |duration_s: f64| {
         ALLOCS.store(0, Ordering::Relaxed);
         COUNT.store(true, Ordering::Relaxed);

@@ -45,6 +45,9 @@ fn every_shipped_file_loads_as_what_it_is() {
     listed.sort();
     assert_eq!(on_disk, listed, "config/ and SHIPPED differ");
     for (f, kind) in SHIPPED {
+        // `birotor config show` checks a built-in file as the kind its table records.
+        let built_in = config::embedded::get(f).map(|b| b.kind.name());
+        assert_eq!(built_in, Some(*kind), "{f}: kind in config::embedded");
         let path = Path::new("config").join(f);
         let r = match *kind {
             "scenario" => Scenario::load(&path).map(|_| ()),

@@ -78,9 +78,7 @@ pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
         signing_key,
         ..Default::default()
     };
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
+    let rt = super::runtime()?;
     rt.block_on(async move {
         let v = UdpLink::open(&vehicle)
             .await

@@ -76,9 +76,7 @@ pub struct Summary {
 
 pub fn main(a: DemoArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
+    let rt = super::runtime()?;
     let (s, d, kind) = rt.block_on(fly(&a))?;
     let summary = summarise(&a, &s, &d, kind, started.elapsed().as_secs_f64());
     std::fs::write(

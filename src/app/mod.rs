@@ -1,6 +1,7 @@
 //! The imperative shell: command-line entry points. They own no control logic.
 pub mod campaign;
 pub mod cli;
+pub mod config_cmd;
 pub mod daemon;
 pub mod daemon_config;
 pub mod demo;
@@ -8,3 +9,11 @@ pub mod simulate;
 pub mod sitl;
 pub mod study;
 pub mod wire;
+
+/// The tokio runtime every networked program (daemon, sitl, demo) runs on: one thread, so each
+/// program's loop is a single task and its timing depends on no scheduler between threads.
+pub fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+}

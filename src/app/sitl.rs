@@ -117,9 +117,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         record: false,
         signing_key,
     };
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
+    let rt = super::runtime()?;
     rt.block_on(async move {
         let link = UdpLink::open(&link)
             .await

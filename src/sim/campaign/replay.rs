@@ -49,9 +49,11 @@ impl ReplayFile {
         crate::config::load_with(path, sets)
     }
 
-    /// Whether a scenario file is a campaign run.
+    /// Whether a scenario file is a campaign run (quietly: the load that follows says where
+    /// the file came from).
     pub fn is_one(path: &Path) -> bool {
-        crate::config::load_table(path).is_ok_and(|t| t.contains_key("campaign_run"))
+        let origin = crate::config::Origin::find(path);
+        crate::config::load_origin(&origin, &[]).is_ok_and(|t| t.contains_key("campaign_run"))
     }
 
     pub fn to_toml(&self) -> anyhow::Result<String> {
