@@ -31,15 +31,16 @@ pub struct ShowArgs {
 }
 
 pub fn main(a: ConfigArgs) -> anyhow::Result<()> {
-    match a.command {
-        ConfigCommand::Show(s) => {
-            print!("{}", show(s.name.as_deref(), &s.sets)?);
-            Ok(())
-        }
-        ConfigCommand::List => {
-            print!("{}", list());
-            Ok(())
-        }
+    let text = match a.command {
+        ConfigCommand::Show(s) => show(s.name.as_deref(), &s.sets)?,
+        ConfigCommand::List => list(),
+    };
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        // `birotor config show | head`: the reader has what it wanted.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
     }
 }
 
