@@ -278,7 +278,7 @@ pub fn load_table_with(path: &Path, sets: &[String]) -> Result<toml::Table, Conf
     let origin = Origin::find(path);
     if let Origin::Embedded(name) = origin {
         tracing::info!(
-            "{} is not on disk: using the built-in {name} (`birotor config show` prints it)",
+            "{} is not on disk: using the built-in {name} (`birotor config show {name}` prints it)",
             path.display()
         );
     }
