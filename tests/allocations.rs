@@ -6,6 +6,7 @@
 use birotor::app::daemon::{self, DaemonOptions};
 use birotor::app::daemon_config::DaemonConfig;
 use birotor::app::sitl::{self, SitlOptions};
+use birotor::flight::motor::Motor;
 use birotor::link::{Endpoint, UdpLink};
 use birotor::sim::vehicle::{FailureKind, ScheduledFailure, SitlScenario};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -42,7 +43,7 @@ async fn fly(duration_s: f64) -> &'static str {
     let mut scn = SitlScenario::load(Path::new("config/sitl-hover.toml"), &[]).expect("scenario");
     scn.failures = vec![ScheduledFailure {
         t_s: 5.0,
-        motor: 2,
+        motor: Motor::ALL[1],
         kind: FailureKind::Off,
     }];
     let cfg = DaemonConfig::load(Path::new("config/daemon.toml"), &[]).expect("daemon.toml");

@@ -2,6 +2,7 @@
 //! defaults, the handover envelope and determinism.
 #![allow(clippy::needless_range_loop)] // per-axis checks index several arrays
 use birotor::flight::law::LawKind;
+use birotor::flight::motor::Motor;
 use birotor::sim::envelope;
 use birotor::sim::report::write_csv;
 use birotor::sim::run::{run, Summary};
@@ -110,7 +111,7 @@ fn chapter_pid_gains_lose_a_long_hover() {
 fn defaults_hold_a_300_s_spinning_hover() {
     for motor in [2u8, 1, 4, 3] {
         let mut s = scenario("config/hover.toml");
-        s.failed_motor = motor;
+        s.failed_motor = Motor::new(motor).expect("motor 1-4");
         s.initial.body_rates_rad_s[2] = s.pair().spin_sign() * 6.99;
         for law in [LawKind::Pid, LawKind::Backstepping] {
             let r = run(&s, law);
@@ -179,7 +180,7 @@ fn backstepping_recovers_from_the_level_handover_envelope() {
     // of four directions, on all four failures.
     let mut s = scenario("config/envelope.toml");
     let g = s.envelope.as_mut().unwrap();
-    g.failed_motors = vec![1, 2, 3, 4];
+    g.failed_motors = Motor::ALL.to_vec();
     g.tilts_deg = vec![0.0];
     g.speed_directions_deg = vec![0.0, 90.0, 180.0, 270.0];
     let grid = g.clone();
@@ -187,7 +188,7 @@ fn backstepping_recovers_from_the_level_handover_envelope() {
     let mut checked = 0;
     for c in cases.iter().filter(|c| c.law == "backstepping") {
         // The controllable axis: pitch (90° from x_b) for 1+3, roll (0°) for 2+4.
-        let ctl = if matches!(c.failed_motor, 2 | 4) {
+        let ctl = if matches!(c.failed_motor.number(), 2 | 4) {
             90.0
         } else {
             0.0

@@ -79,7 +79,7 @@ fn variants_differ_only_where_they_say() {
     assert_ne!(s628.laws, base.laws);
     assert_eq!(s628.vehicle.max_rotor_speed_rad_s, 628.0);
     let roll = Scenario::load(Path::new("config/case-study-roll.toml")).unwrap();
-    assert_eq!(roll.failed_motor, 1);
+    assert_eq!(roll.failed_motor.number(), 1);
     assert_eq!(roll.initial.body_rates_rad_s, [0.0, 0.0, -3.0]);
 }
 

@@ -1,6 +1,7 @@
 //! The flight core against the physics: rotor map, affine model, conservation, the filter.
 use birotor::config;
 use birotor::flight::affine;
+use birotor::flight::motor::Motor;
 use birotor::flight::plant::{MotorHealth, Plant};
 use birotor::flight::rotors::{invert_pair, invert_quad, wrench, Pair};
 use birotor::flight::state::{euler_rates, State};
@@ -19,7 +20,7 @@ fn pair_inversion_round_trips_through_the_rotor_map() {
         for (u, tau) in [(12.26, 0.0), (10.0, 0.3), (14.0, -0.5), (8.0, 0.05)] {
             let inv = invert_pair(&v, pair, u, tau);
             assert!(!inv.saturated);
-            let active = [0, 1, 2, 3].map(|i| pair.is_active(i));
+            let active = Motor::ALL.map(|m| pair.is_active(m));
             let (u2, t2) = wrench(&v, &inv.speeds, &active);
             assert!((u2 - u).abs() < 1e-9, "{pair:?} u {u2} vs {u}");
             assert!((t2[pair.axis()] - tau).abs() < 1e-9);
@@ -93,7 +94,7 @@ fn affine_model_matches_the_plant() {
                 body_rates: Vector3::from(w),
             };
             let speeds = invert_pair(&v, pair, u, tau).speeds;
-            let active = [0, 1, 2, 3].map(|i| pair.is_active(i));
+            let active = Motor::ALL.map(|m| pair.is_active(m));
             let (u_real, torque) = wrench(&v, &speeds, &active);
             let e = s.euler();
             let rates = euler_rates(&e, &s.body_rates);

@@ -7,6 +7,7 @@
 #[path = "common/flight.rs"]
 mod flight;
 
+use birotor::flight::motor::Motor;
 use birotor::flight::planner::{emergency_landing, Tail};
 use birotor::flight::plant::{MotorHealth, Plant};
 use birotor::flight::predictor::Predictor;
@@ -97,9 +98,9 @@ fn the_inverses_give_the_asked_wrench_by_the_geometry() {
                 "{pair:?}: torque {t:?} for {tau}"
             );
             assert!(t[1 - axis].abs() < 1e-9, "{pair:?}: off-axis torque {t:?}");
-            for m in 0..4 {
+            for m in Motor::ALL {
                 if !pair.is_active(m) {
-                    assert_eq!(s.speeds[m], 0.0, "{pair:?}: motor {} must be off", m + 1);
+                    assert_eq!(s.speeds[m.index()], 0.0, "{pair:?}: motor {m} must be off");
                 }
             }
         }
@@ -481,7 +482,7 @@ fn the_same_noise_still_lets_failures_through_in_time() {
                 _ => None,
             });
             let d = detected.unwrap_or_else(|| panic!("seed {seed} motor {motor}: not detected"));
-            assert_eq!(d.motor as usize, motor, "seed {seed}");
+            assert_eq!(usize::from(d.motor.number()), motor, "seed {seed}");
             let latency = (d.time_us as f64 - f.fail_at_us.unwrap() as f64) / 1000.0;
             assert!(
                 latency <= bound_ms,

@@ -3,6 +3,7 @@
 //! spin (to the README's three decimals), the stable spin ranges of the sweep (which justify
 //! `pid_engage_spin_rad_s`), and the chapter PID losing the long hover when the table says.
 use birotor::flight::law::LawKind;
+use birotor::flight::motor::Motor;
 use birotor::sim::run::run;
 use birotor::sim::scenario::Scenario;
 use birotor::sim::stability::{linearise, steady_spin};
@@ -15,7 +16,7 @@ fn hover(motor: u8, chapter_gains: bool) -> Scenario {
             .expect("case-study.toml")
             .laws;
     }
-    s.failed_motor = motor;
+    s.failed_motor = Motor::new(motor).expect("motor 1-4");
     s.initial.body_rates_rad_s[2] = steady_spin(&s);
     s
 }

@@ -38,7 +38,7 @@ fn motor_off_in_hover_is_detected_and_landed() {
     assert!(f
         .events
         .iter()
-        .any(|e| matches!(e, Event::Failure { off: Some(4), .. })));
+        .any(|e| matches!(e, Event::Failure { off: Some(m), .. } if m.number() == 4)));
 }
 
 #[test]
@@ -136,7 +136,7 @@ fn an_explicit_start_flies_the_case_study() {
 /// motors execute one D periods old, and the delay-driven oscillation makes them differ by half.
 fn assert_lost(f: &Flight, what: &str) {
     let first = f.events.iter().find_map(|e| match e {
-        Event::Failure { detection, .. } => Some(detection.motor),
+        Event::Failure { detection, .. } => Some(detection.motor.number()),
         _ => None,
     });
     assert_eq!(first, Some(2), "{what}: {:?}", f.events);

@@ -5,6 +5,7 @@ use super::daemon::{self, DaemonOptions, DaemonReport};
 use super::daemon_config::DaemonConfig;
 use super::sitl::{self, SitlOptions, SitlReport};
 use crate::flight::law::LawKind;
+use crate::flight::motor::Motor;
 use crate::flight::supervisor::Mode;
 use crate::link::{Endpoint, SigningKey, UdpLink};
 use crate::sim::plot::{draw_all, RunSeries};
@@ -110,7 +111,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
     let mut scn = SitlScenario::load(&a.scenario, &[])?;
     scn.failures = vec![ScheduledFailure {
         t_s: a.hover_s,
-        motor: a.motor,
+        motor: Motor::new(a.motor)?,
         kind: match a.failure {
             Failure::Off => FailureKind::Off,
             Failure::Prop => FailureKind::Prop,

@@ -1,5 +1,6 @@
 //! `birotor stability` and `birotor envelope`: the studies behind the shipped default gains.
 use crate::flight::law::LawKind;
+use crate::flight::motor::Motor;
 use crate::sim::scenario::Scenario;
 use crate::sim::{envelope, run, stability};
 use clap::Args;
@@ -22,7 +23,7 @@ pub struct StabilityArgs {
 }
 
 pub fn stability_main(a: StabilityArgs) -> anyhow::Result<()> {
-    for motor in [2u8, 1] {
+    for motor in [Motor::ALL[1], Motor::ALL[0]] {
         let mut s = Scenario::load_with(&a.scenario, &a.sets)?;
         s.failed_motor = motor;
         let spin = stability::steady_spin(&s);

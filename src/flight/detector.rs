@@ -9,6 +9,7 @@
 //!
 //! A healthy motor lags its command; the expected speed is the command passed through a first-order
 //! lag, so fast command changes do not alarm.
+use super::motor::Motor;
 use super::vehicle::Vehicle;
 use crate::config::{non_negative, positive, KeyError, Validate};
 use serde::{Deserialize, Serialize};
@@ -51,8 +52,7 @@ impl Cause {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Detection {
-    /// Motor number, 1–4.
-    pub motor: u8,
+    pub motor: Motor,
     pub cause: Cause,
     /// Vehicle time (µs) of the sample at which the cue's persistence was met.
     pub time_us: u64,
@@ -211,7 +211,7 @@ impl Persist {
 }
 
 #[derive(Debug, Clone, Copy, Default)]
-struct Motor {
+struct Watch {
     /// Speed a healthy motor would have now (the lagged command), once known.
     expected: Option<f64>,
     flag: Persist,
@@ -221,7 +221,7 @@ struct Motor {
     reported: bool,
 }
 
-impl Motor {
+impl Watch {
     fn reset_cues(&mut self) {
         self.flag = Persist::default();
         self.rpm = Persist::default();
@@ -253,7 +253,7 @@ pub struct Detector {
     flag_us: u64,
     rpm_us: u64,
     current_us: u64,
-    motors: [Motor; 4],
+    motors: [Watch; 4],
     /// Time of the last sample received, and of the last one that passed the checks.
     last_seen_us: Option<u64>,
     last_sample_us: Option<u64>,
@@ -271,7 +271,7 @@ impl Detector {
             flag_us: micros(cfg.flag.persistence_s),
             rpm_us: micros(cfg.rpm.persistence_s),
             current_us: micros(cfg.current.persistence_s),
-            motors: [Motor::default(); 4],
+            motors: [Watch::default(); 4],
             last_seen_us: None,
             last_sample_us: None,
             last_flags_us: None,
@@ -453,9 +453,10 @@ impl Detector {
     }
 }
 
+/// `index` comes from iterating the four motors' arrays.
 fn detection(index: usize, cause: Cause, time_us: u64) -> Detection {
     Detection {
-        motor: index as u8 + 1,
+        motor: Motor::ALL[index],
         cause,
         time_us,
     }
@@ -590,7 +591,7 @@ mod tests {
         let d = rig.run(0.2, true).expect("detected");
         let latency = d.time_us - t_fail;
         eprintln!("motor off: {:?}, latency {} ms", d, latency as f64 / 1e3);
-        assert_eq!(d.motor, 3);
+        assert_eq!(d.motor.number(), 3);
         assert!(latency <= 50_000, "latency {latency} µs");
         assert!(matches!(rig.det.status().motors[2], MotorState::Failed(_)));
     }
@@ -609,7 +610,7 @@ mod tests {
             d,
             latency as f64 / 1e3
         );
-        assert_eq!((d.motor, d.cause), (1, Cause::RpmCollapse));
+        assert_eq!((d.motor.number(), d.cause), (1, Cause::RpmCollapse));
         assert!(latency <= 50_000, "latency {latency} µs");
     }
 
@@ -623,7 +624,7 @@ mod tests {
         let d = rig.run(0.3, true).expect("detected");
         let latency = d.time_us - t_fail;
         eprintln!("prop lost: {:?}, latency {} ms", d, latency as f64 / 1e3);
-        assert_eq!((d.motor, d.cause), (2, Cause::CurrentCollapse));
+        assert_eq!((d.motor.number(), d.cause), (2, Cause::CurrentCollapse));
         assert!(latency <= 150_000, "latency {latency} µs");
     }
 
@@ -642,7 +643,7 @@ mod tests {
             d,
             latency as f64 / 1e3
         );
-        assert_eq!((d.motor, d.cause), (4, Cause::CurrentCollapse));
+        assert_eq!((d.motor.number(), d.cause), (4, Cause::CurrentCollapse));
         assert!(latency <= 150_000, "latency {latency} µs");
     }
 
@@ -683,7 +684,7 @@ mod tests {
         let d1 = rig.run(0.3, true).expect("first");
         rig.plant.set_health(0, MotorHealth::Off);
         let d2 = rig.run(0.3, true).expect("second");
-        assert_eq!((d1.motor, d2.motor), (2, 1));
+        assert_eq!((d1.motor.number(), d2.motor.number()), (2, 1));
         // The first stays latched and is not reported again.
         assert_eq!(rig.run(0.5, true), None);
         assert!(rig.det.detections()[1].is_some());

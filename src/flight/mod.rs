@@ -5,6 +5,7 @@ pub mod clock;
 pub mod detector;
 pub mod filter;
 pub mod law;
+pub mod motor;
 pub mod pid;
 pub mod planner;
 pub mod plant;

@@ -1,6 +1,7 @@
 //! Rotor map (SPEC §2, chapter 2.3) and its inverse for the birotor pairs (SPEC §3).
 //!
 //! Motor 3 front (+x_b), 1 rear, 2 left (−y_b), 4 right. Index i holds motor i+1.
+use super::motor::Motor;
 use super::vehicle::Vehicle;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -16,26 +17,26 @@ pub enum Pair {
 }
 
 impl Pair {
-    /// The pair left flying when `motor` (1–4) has failed.
-    pub fn surviving(failed_motor: u8) -> Option<Pair> {
-        match failed_motor {
-            2 | 4 => Some(Pair::Pitch13),
-            1 | 3 => Some(Pair::Roll24),
-            _ => None,
+    /// The pair left flying when `failed` has failed (its opposite is switched off).
+    pub fn surviving(failed: Motor) -> Pair {
+        match failed.number() {
+            2 | 4 => Pair::Pitch13,
+            _ => Pair::Roll24,
         }
     }
 
-    /// Motor indices (0-based) of the active pair: (the one whose speed adds positive torque, the other).
-    pub fn motors(self) -> (usize, usize) {
+    /// The active pair: (the motor whose speed adds positive torque, the other).
+    pub fn motors(self) -> (Motor, Motor) {
+        let [m1, m2, m3, m4] = Motor::ALL;
         match self {
-            Pair::Pitch13 => (2, 0), // τθ = lρu(ω3² − ω1²)
-            Pair::Roll24 => (1, 3),  // τφ = lρu(ω2² − ω4²)
+            Pair::Pitch13 => (m3, m1), // τθ = lρu(ω3² − ω1²)
+            Pair::Roll24 => (m2, m4),  // τφ = lρu(ω2² − ω4²)
         }
     }
 
-    pub fn is_active(self, index: usize) -> bool {
+    pub fn is_active(self, motor: Motor) -> bool {
         let (a, b) = self.motors();
-        index == a || index == b
+        motor == a || motor == b
     }
 
     /// Sign of the free yaw reaction torque, τψ = sign·(ρc/ρu)·u.
@@ -52,11 +53,6 @@ impl Pair {
             Pair::Pitch13 => 1,
             Pair::Roll24 => 0,
         }
-    }
-
-    /// The motor opposite `motor` (1–4).
-    pub fn opposite(motor: u8) -> u8 {
-        ((motor + 1) % 4) + 1
     }
 
     pub fn label(self) -> &'static str {
@@ -117,8 +113,8 @@ pub fn invert_pair(v: &Vehicle, pair: Pair, u: f64, tau: f64) -> PairSpeeds {
     let (m, sm) = clamp(minus);
     let (ip, im) = pair.motors();
     let mut speeds = [0.0; 4];
-    speeds[ip] = p.sqrt();
-    speeds[im] = m.sqrt();
+    speeds[ip.index()] = p.sqrt();
+    speeds[im.index()] = m.sqrt();
     PairSpeeds {
         speeds,
         saturated: sp || sm,

@@ -6,6 +6,7 @@
 //! or a tilt past the limit, terminates (all motors off).
 use super::detector::{Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, Telemetry};
 use super::law::{Law, LawKind, LawsConfig, Reference};
+use super::motor::Motor;
 use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
 use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
@@ -87,7 +88,7 @@ pub struct StaleConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExplicitStart {
-    pub failed_motor: u8,
+    pub failed_motor: Motor,
     pub legs: Vec<ExplicitLeg>,
 }
 
@@ -155,12 +156,6 @@ impl Validate for SupervisorConfig {
             self.stale.descent_thrust_fraction,
         )?;
         if let Some(s) = &self.start {
-            if Pair::surviving(s.failed_motor).is_none() {
-                return Err(KeyError::new(
-                    "start.failed_motor",
-                    "must be a motor number 1-4",
-                ));
-            }
             for (i, l) in s.legs.iter().enumerate() {
                 crate::config::finite(&format!("start.legs[{i}].to_m"), &l.to_m)?;
                 crate::config::positive_duration(
@@ -180,7 +175,7 @@ pub enum Event {
     /// A failure detected; `off` is the motor switched off with it (None if none was).
     Failure {
         detection: Detection,
-        off: Option<u8>,
+        off: Option<Motor>,
         pair: Option<Pair>,
         law: LawKind,
     },
@@ -197,7 +192,7 @@ pub enum Event {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Termination {
-    FlyingMotorFailed(u8),
+    FlyingMotorFailed(Motor),
     Tilt,
 }
 
@@ -374,17 +369,15 @@ impl Supervisor {
     }
 
     fn on_failure(&mut self, d: Detection, ev: &mut Events) {
-        let idx = usize::from(d.motor.saturating_sub(1)).min(3);
+        let idx = d.motor.index();
         if self.detections[idx].is_some() {
             return;
         }
         self.detections[idx] = Some(d);
         match self.mode {
             Mode::Nominal => {
-                let Some(pair) = Pair::surviving(d.motor) else {
-                    return;
-                };
-                let off = Pair::opposite(d.motor);
+                let pair = Pair::surviving(d.motor);
+                let off = d.motor.opposite();
                 ev.push(Event::Failure {
                     detection: d,
                     off: Some(off),
@@ -411,7 +404,7 @@ impl Supervisor {
                 self.set_mode(Mode::Emergency, ev);
             }
             Mode::Emergency => {
-                let flying = self.pair.is_some_and(|p| p.is_active(idx));
+                let flying = self.pair.is_some_and(|p| p.is_active(d.motor));
                 ev.push(Event::Failure {
                     detection: d,
                     off: None,
@@ -521,7 +514,7 @@ impl Supervisor {
             yaw,
         });
         if let Some(s) = self.cfg.start.clone() {
-            let pair = Pair::surviving(s.failed_motor).unwrap_or(Pair::Pitch13);
+            let pair = Pair::surviving(s.failed_motor);
             self.pair = Some(pair);
             self.law = Some(Law::new(
                 self.cfg.law,
@@ -540,7 +533,7 @@ impl Supervisor {
                 landing: traj.end().position,
             });
             self.plan = Some((time_us, traj));
-            let idx = usize::from(s.failed_motor - 1);
+            let idx = s.failed_motor.index();
             let d = Detection {
                 motor: s.failed_motor,
                 cause: Cause::Flag,

@@ -6,6 +6,7 @@ use super::run::{run, Summary};
 use super::scenario::Scenario;
 use crate::config::{all_non_negative, positive, KeyError, Validate};
 use crate::flight::law::LawKind;
+use crate::flight::motor::Motor;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
@@ -13,7 +14,7 @@ use std::fmt::Write as _;
 #[serde(deny_unknown_fields)]
 pub struct Grid {
     /// Failed motors to try (each picks its pair).
-    pub failed_motors: Vec<u8>,
+    pub failed_motors: Vec<Motor>,
     /// Initial spin magnitude, signed by the pair.
     pub spins_rad_s: Vec<f64>,
     /// Initial body rate about a horizontal body axis: magnitudes and axis directions from x_b.
@@ -30,9 +31,6 @@ pub struct Grid {
 
 impl Validate for Grid {
     fn validate(&self) -> Result<(), KeyError> {
-        if self.failed_motors.iter().any(|m| !(1..=4).contains(m)) {
-            return Err(KeyError::new("failed_motors", "motors are numbered 1-4"));
-        }
         all_non_negative("spins_rad_s", &self.spins_rad_s)?;
         all_non_negative("rates_rad_s", &self.rates_rad_s)?;
         all_non_negative("tilts_deg", &self.tilts_deg)?;
@@ -48,7 +46,7 @@ impl Validate for Grid {
 #[derive(Debug, Clone, Serialize)]
 pub struct Case {
     pub law: &'static str,
-    pub failed_motor: u8,
+    pub failed_motor: Motor,
     pub spin_rad_s: f64,
     pub rate_rad_s: f64,
     pub rate_direction_deg: f64,
@@ -143,7 +141,7 @@ pub fn table(cases: &[Case], all: bool) -> String {
         "max |e| m",
     );
     for law in ["pid", "backstepping"] {
-        let mut motors: Vec<u8> = cases.iter().map(|c| c.failed_motor).collect();
+        let mut motors: Vec<Motor> = cases.iter().map(|c| c.failed_motor).collect();
         motors.sort_unstable();
         motors.dedup();
         for m in motors {

@@ -1,6 +1,7 @@
 //! Writing a run out: `timeseries.csv`, `summary.json`, the figures and a terminal table.
 use super::plot::{draw_all, RunSeries};
 use super::run::{RunResult, Summary};
+use crate::flight::motor::Motor;
 use anyhow::Context;
 use std::fmt::Write as _;
 use std::io::Write;
@@ -59,7 +60,7 @@ pub fn write_all(out: &Path, runs: &[RunResult]) -> anyhow::Result<()> {
             position: &s.position,
             desired: &s.desired,
             speeds: &s.speeds,
-            active: [0, 1, 2, 3].map(|i| run.pair.is_active(i)),
+            active: Motor::ALL.map(|m| run.pair.is_active(m)),
         })
         .collect();
     draw_all(out, &views)

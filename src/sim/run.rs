@@ -88,10 +88,8 @@ impl Sim {
         let pair = s.pair();
         let initial = s.initial.state();
         let mut plant = Plant::new(s.vehicle.clone(), initial, s.ground);
-        let failed = s.failed_motor as usize - 1;
-        let opposite = Pair::opposite(s.failed_motor) as usize - 1;
-        plant.set_health(failed, MotorHealth::Off);
-        plant.set_health(opposite, MotorHealth::Off);
+        plant.set_health(s.failed_motor.index(), MotorHealth::Off);
+        plant.set_health(s.failed_motor.opposite().index(), MotorHealth::Off);
         let dt_control = s.rates.control_period_s();
         Self {
             plant,
@@ -194,7 +192,7 @@ pub fn summarise(s: &Scenario, kind: LawKind, pair: Pair, rows: &[Row], diverged
             sq[i] += e[i] * e[i];
         }
         max_att = max_att.max((r.tilt_raw - r.tilt).abs());
-        for i in [a, b] {
+        for i in [a.index(), b.index()] {
             wmin = wmin.min(r.speeds[i]);
             wmax = wmax.max(r.speeds[i]);
         }

@@ -1,6 +1,7 @@
 //! Scenario files: vehicle, laws, rates, failure, initial state and reference of one offline run.
 use crate::config::{finite, positive, ConfigError, KeyError, Validate};
 use crate::flight::law::LawsConfig;
+use crate::flight::motor::Motor;
 use crate::flight::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
 use crate::flight::rotors::Pair;
 use crate::flight::state::State;
@@ -17,8 +18,8 @@ pub struct Scenario {
     pub description: String,
     pub duration_s: f64,
     pub rates: Rates,
-    /// The motor (1–4) that has failed; its opposite is switched off too.
-    pub failed_motor: u8,
+    /// The motor that has failed; its opposite is switched off too.
+    pub failed_motor: Motor,
     pub initial: Initial,
     pub reference: ReferenceConfig,
     #[serde(default)]
@@ -216,12 +217,6 @@ impl Validate for Scenario {
     fn validate(&self) -> Result<(), KeyError> {
         crate::config::positive_duration("duration_s", self.duration_s)?;
         self.rates.validate().map_err(|e| e.within("rates"))?;
-        if Pair::surviving(self.failed_motor).is_none() {
-            return Err(KeyError::new(
-                "failed_motor",
-                format!("must be a motor number 1-4, got {}", self.failed_motor),
-            ));
-        }
         self.initial.validate().map_err(|e| e.within("initial"))?;
         self.reference
             .validate()
@@ -250,6 +245,6 @@ impl Scenario {
     }
 
     pub fn pair(&self) -> Pair {
-        Pair::surviving(self.failed_motor).unwrap_or(Pair::Pitch13)
+        Pair::surviving(self.failed_motor)
     }
 }

@@ -2,6 +2,7 @@
 //! under a held command, scheduled and injected failures, the ESC model, touchdown. No I/O.
 use super::scenario::{Initial, Rates};
 use crate::config::{ConfigError, KeyError, Validate};
+use crate::flight::motor::Motor;
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::quad::{QuadController, QuadGains, QuadTarget};
 use crate::flight::state::State;
@@ -27,8 +28,8 @@ pub struct SitlScenario {
     pub initial: Initial,
     /// Motors already failed (stopped) at t = 0.
     #[serde(default)]
-    pub failed_motors: Vec<u8>,
-    #[serde(default)]
+    pub failed_motors: Vec<Motor>,
+    #[serde(default, deserialize_with = "scheduled_failures")]
     pub failures: Vec<ScheduledFailure>,
     /// What the vehicle does on its own when the controller's commands stop.
     pub failsafe: Failsafe,
@@ -117,8 +118,35 @@ impl FailureKind {
 #[serde(deny_unknown_fields)]
 pub struct ScheduledFailure {
     pub t_s: f64,
-    pub motor: u8,
+    pub motor: Motor,
     pub kind: FailureKind,
+}
+
+/// `failures` as written, so that a bad motor number is reported with its index.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WrittenFailure {
+    t_s: f64,
+    motor: u8,
+    kind: FailureKind,
+}
+
+fn scheduled_failures<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Vec<ScheduledFailure>, D::Error> {
+    Vec::<WrittenFailure>::deserialize(d)?
+        .into_iter()
+        .enumerate()
+        .map(|(i, w)| {
+            let motor = Motor::new(w.motor)
+                .map_err(|e| serde::de::Error::custom(format!("`failures[{i}].motor` {e}")))?;
+            Ok(ScheduledFailure {
+                t_s: w.t_s,
+                motor,
+                kind: w.kind,
+            })
+        })
+        .collect()
 }
 
 impl Validate for SitlScenario {
@@ -128,17 +156,8 @@ impl Validate for SitlScenario {
         crate::config::frequency("telemetry.gcs_state_hz", self.telemetry.gcs_state_hz)?;
         crate::config::frequency("telemetry.gcs_esc_hz", self.telemetry.gcs_esc_hz)?;
         crate::config::frequency("telemetry.esc_info_hz", self.telemetry.esc_info_hz)?;
-        if self.failed_motors.iter().any(|m| !(1..=4).contains(m)) {
-            return Err(KeyError::new("failed_motors", "motors are numbered 1-4"));
-        }
         for (i, f) in self.failures.iter().enumerate() {
             crate::config::duration(&format!("failures[{i}].t_s"), f.t_s)?;
-            if !(1..=4).contains(&f.motor) {
-                return Err(KeyError::new(
-                    format!("failures[{i}].motor"),
-                    "motors are numbered 1-4",
-                ));
-            }
         }
         let f = &self.failsafe;
         crate::config::positive("failsafe.actuator_timeout_s", f.actuator_timeout_s)?;
@@ -169,7 +188,7 @@ impl SitlScenario {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum VehicleEvent {
     Failure {
-        motor: u8,
+        motor: Motor,
         kind: FailureKind,
         t_us: u64,
     },
@@ -254,7 +273,7 @@ impl SimVehicle {
             }
         }
         for &m in &s.failed_motors {
-            plant.set_health(usize::from(m - 1), MotorHealth::Off);
+            plant.set_health(m.index(), MotorHealth::Off);
         }
         let mut schedule = s.failures.clone();
         schedule.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
@@ -401,8 +420,8 @@ impl SimVehicle {
         ev
     }
 
-    fn set(&mut self, motor: u8, kind: FailureKind, ev: &mut VehicleEvents) {
-        self.plant.set_health(usize::from(motor - 1), kind.health());
+    fn set(&mut self, motor: Motor, kind: FailureKind, ev: &mut VehicleEvents) {
+        self.plant.set_health(motor.index(), kind.health());
         self.flags_changed = true;
         ev.push(VehicleEvent::Failure {
             motor,
@@ -450,9 +469,9 @@ impl SimVehicle {
         } else {
             return Err(Denied::Instance);
         };
-        for m in 0..4u8 {
-            if motors & (1 << m) != 0 {
-                self.set(m + 1, kind, &mut ev);
+        for m in Motor::ALL {
+            if motors & (1 << m.index()) != 0 {
+                self.set(m, kind, &mut ev);
             }
         }
         Ok(ev)

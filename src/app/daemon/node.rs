@@ -8,6 +8,7 @@ use super::super::wire::Wire;
 use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
 use crate::flight::detector::{EscFlags, EscSample, Telemetry};
 use crate::flight::law::LawKind;
+use crate::flight::motor::Motor;
 use crate::flight::state::State;
 use crate::flight::supervisor::{Command, Event, Events, Mode, Supervisor, Termination};
 use crate::link::convert::{
@@ -79,7 +80,7 @@ pub struct DaemonReport {
     pub mode: Mode,
     pub law: Option<LawKind>,
     /// First detection: motor and vehicle time.
-    pub detection: Option<(u8, u64)>,
+    pub detection: Option<(Motor, u64)>,
     pub landing: Option<Vector3<f64>>,
     pub steps: Vec<Step>,
     pub latencies_ns: Vec<u32>,

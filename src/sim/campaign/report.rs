@@ -5,6 +5,7 @@ use super::run::Outcome;
 use super::spec::Spec;
 use super::summary::{Percentiles, Summary};
 use super::table::Row;
+use crate::flight::motor::Motor;
 use crate::sim::plot::{ensure_font, FONT};
 use anyhow::Result;
 use plotters::prelude::*;
@@ -113,10 +114,10 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
             Box::new(move |r: &Row| r.inputs.kind.name() == k),
         ));
     }
-    for mo in 1..=4u8 {
+    for mo in Motor::ALL {
         groups.push((
             format!("motor {mo}"),
-            Box::new(move |r: &Row| r.inputs.motor == mo),
+            Box::new(move |r: &Row| r.inputs.motor == mo.number()),
         ));
     }
     for (name, f) in &groups {
@@ -315,11 +316,9 @@ fn outcomes_png(path: &Path, rows: &[Row]) -> Result<()> {
         |r| r.result.failure_altitude_m,
         8,
     )?;
-    let motors: Vec<String> = (1..=4).map(|m| format!("motor {m}")).collect();
+    let motors: Vec<String> = Motor::ALL.iter().map(|m| format!("motor {m}")).collect();
     stacked(&panels[3], "failed motor", &motors, rows, &|r| {
-        (1..=4)
-            .contains(&r.inputs.motor)
-            .then(|| usize::from(r.inputs.motor - 1))
+        Motor::new(r.inputs.motor).ok().map(Motor::index)
     })?;
     let kinds = ["off", "prop", "partial"];
     let labels: Vec<String> = kinds.iter().map(|k| k.to_string()).collect();

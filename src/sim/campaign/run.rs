@@ -162,7 +162,8 @@ pub fn fly_traced(
     let s = &spec.sampler;
     let rules = &spec.outcome;
     let setpoint_us = (s.settle_s * 1e6).round() as u64;
-    let failing = inp.kind != FailKind::None && (1..=4).contains(&inp.motor);
+    let failed = inp.failed_motor();
+    let failing = failed.is_some();
     let fail_us = setpoint_us + (inp.failure_after_s * 1e6).round() as u64;
     let end_us = match (&s.nominal, failing) {
         (Some(n), false) => setpoint_us + (n.duration_s * 1e6).round() as u64,
@@ -203,8 +204,8 @@ pub fn fly_traced(
                 sup.set_target(Vector3::new(goal.x, goal.y, target_z));
             }
         }
-        if failing && fail_state.is_none() && t_us >= fail_us {
-            let i = usize::from(inp.motor - 1);
+        if let (Some(m), None, true) = (failed, fail_state, t_us >= fail_us) {
+            let i = m.index();
             match inp.kind {
                 FailKind::Off => plant.set_health(i, MotorHealth::Off),
                 FailKind::Prop => plant.set_health(i, MotorHealth::PropLost),
@@ -221,8 +222,7 @@ pub fn fly_traced(
             for e in evs.iter() {
                 match e {
                     Event::Failure { detection, .. } => {
-                        let right =
-                            failing && detection.motor == inp.motor && detection.time_us >= fail_us;
+                        let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
                         if right {
                             detection_us.get_or_insert(detection.time_us);
                         } else {

@@ -1,5 +1,6 @@
 //! The scenario sampler: every input of run `index` from (campaign seed, index) alone.
 use super::spec::{FailKind, Range, Spec};
+use crate::flight::motor::Motor;
 use crate::sim::mismatch::Factors;
 use crate::sim::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -16,7 +17,7 @@ pub struct RunInputs {
     pub setpoint_m: [f64; 3],
     /// Failure time after the set point is given (s).
     pub failure_after_s: f64,
-    /// Failed motor, 1–4 (0: none).
+    /// Failed motor's number, 1–4 (0: none), as runs.parquet and worst/*.toml store it.
     pub motor: u8,
     pub kind: FailKind,
     /// Thrust the failed propeller keeps (partial; 0 otherwise).
@@ -28,6 +29,16 @@ pub struct RunInputs {
     /// Seed of the estimate noise, ESC noise, gusts (and the nominal spec's set points).
     pub noise_seed: u64,
     pub mismatch: Factors,
+}
+
+impl RunInputs {
+    /// The motor that fails in this run, if any.
+    pub fn failed_motor(&self) -> Option<Motor> {
+        match self.kind {
+            FailKind::None => None,
+            _ => Motor::new(self.motor).ok(),
+        }
+    }
 }
 
 fn draw(r: &mut Rng, x: &Range) -> f64 {
@@ -52,7 +63,7 @@ pub fn sample(spec: &Spec, seed: u64, index: u64) -> RunInputs {
     let (dn, de) = disc(&mut r, s.setpoint_radius_m);
     let sp_alt = draw(&mut r, &s.setpoint_altitude_m);
     let failure_after_s = draw(&mut r, &s.failure_after_setpoint_s);
-    let motor = s.motors[r.index(s.motors.len())];
+    let motor = s.motors[r.index(s.motors.len())].number();
     let total: f64 = s.failures.iter().map(|f| f.weight).sum();
     let pick = r.uniform() * total;
     let mut acc = 0.0;

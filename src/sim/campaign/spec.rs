@@ -3,6 +3,7 @@
 //! published: a new distribution is a new file.
 use crate::app::daemon_config::DaemonConfig;
 use crate::config::{non_negative, positive, ConfigError, KeyError, Validate};
+use crate::flight::motor::Motor;
 use crate::sim::plant_model::PlantModel;
 use crate::sim::scenario::Rates;
 use serde::{Deserialize, Serialize};
@@ -105,7 +106,7 @@ pub struct Sampler {
     /// The failure strikes this long after the set point is given.
     pub failure_after_setpoint_s: Range,
     /// Motors drawn uniformly.
-    pub motors: Vec<u8>,
+    pub motors: Vec<Motor>,
     /// Failure kinds by weight; empty: no failure (then `nominal` says how long to fly).
     pub failures: Vec<FailureChoice>,
     /// Steady wind speed and the direction it blows toward.
@@ -173,7 +174,7 @@ impl Validate for Sampler {
         positive("max_climb_m_s", self.max_climb_m_s)?;
         range("failure_after_setpoint_s", &self.failure_after_setpoint_s)?;
         non_negative("failure_after_setpoint_s", self.failure_after_setpoint_s[0])?;
-        if self.motors.is_empty() || self.motors.iter().any(|m| !(1..=4).contains(m)) {
+        if self.motors.is_empty() {
             return Err(KeyError::new("motors", "must list motors numbered 1-4"));
         }
         for (i, f) in self.failures.iter().enumerate() {
