@@ -64,6 +64,15 @@ fn the_pid_takes_over_once_the_spin_has_built_up() {
     f.run_until(5.1);
     assert_eq!(f.sup.flying_law(), Some(LawKind::Backstepping));
     assert!(f.plant.state().body_rates.z < 6.5);
+    // The failure event names the law that flies the spin-up as well as the configured one.
+    assert!(f.events.iter().any(|e| matches!(
+        e,
+        Event::Failure {
+            law: LawKind::Pid,
+            handover: Some(LawKind::Backstepping),
+            ..
+        }
+    )));
     f.run_until(60.0);
     assert!(f
         .events

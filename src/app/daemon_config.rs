@@ -4,7 +4,7 @@ use crate::flight::clock::ClockConfig;
 use crate::flight::detector::DetectorConfig;
 use crate::flight::law::LawsConfig;
 use crate::flight::quad::QuadGains;
-use crate::flight::supervisor::{Supervisor, SupervisorConfig};
+use crate::flight::supervisor::{FlightConfig, Supervisor, SupervisorConfig};
 use crate::flight::vehicle::Vehicle;
 use crate::link::SigningConfig;
 use serde::{Deserialize, Serialize};
@@ -158,13 +158,13 @@ impl DaemonConfig {
     }
 
     pub fn supervisor(&self) -> Supervisor {
-        Supervisor::new(
-            self.supervisor.clone(),
-            &self.vehicle,
-            &self.laws,
-            &self.quad,
-            &self.detector,
-            self.period_s(),
-        )
+        let flight = FlightConfig {
+            vehicle: self.vehicle.clone(),
+            laws: self.laws.clone(),
+            quad: self.quad.clone(),
+            detector: self.detector.clone(),
+            period_s: self.period_s(),
+        };
+        Supervisor::new(self.supervisor.clone(), &flight)
     }
 }

@@ -177,7 +177,10 @@ pub enum Event {
         detection: Detection,
         off: Option<Motor>,
         pair: Option<Pair>,
+        /// The configured birotor law...
         law: LawKind,
+        /// ...and, if another flies until it engages, that one.
+        handover: Option<LawKind>,
     },
     /// The emergency landing plan: where it will touch down.
     Plan {
@@ -228,24 +231,83 @@ pub struct Command {
     pub saturated: bool,
 }
 
+impl Command {
+    /// Every motor off, disarmed, and said so.
+    pub const OFF: Command = Command {
+        speeds: [0.0; 4],
+        armed: false,
+        send: true,
+        saturated: false,
+    };
+}
+
+/// What the supervisor needs of the vehicle and its controllers, besides its own section.
+#[derive(Debug, Clone)]
+pub struct FlightConfig {
+    pub vehicle: Vehicle,
+    pub laws: LawsConfig,
+    pub quad: QuadGains,
+    pub detector: DetectorConfig,
+    /// Control period (s).
+    pub period_s: f64,
+}
+
+/// The supervisor's state; each variant owns what it needs, so no combination is impossible.
+#[derive(Debug, Clone)]
+// One per supervisor, moved only on a transition and once per emergency step.
+#[allow(clippy::large_enum_variant)]
+enum Phase {
+    Waiting,
+    Nominal,
+    Emergency(Emergency),
+    Landed,
+    Terminated,
+}
+
+impl Phase {
+    fn mode(&self) -> Mode {
+        match self {
+            Phase::Waiting => Mode::Waiting,
+            Phase::Nominal => Mode::Nominal,
+            Phase::Emergency(_) => Mode::Emergency,
+            Phase::Landed => Mode::Landed,
+            Phase::Terminated => Mode::Terminated,
+        }
+    }
+}
+
+/// Birotor flight after a failure.
+#[derive(Debug, Clone)]
+struct Emergency {
+    pair: Pair,
+    /// The law flying now.
+    law: Law,
+    /// Whether `law` is still the backstepping hand-over law of a PID configuration.
+    handover: bool,
+    /// None until the next state: the plan is made from where the vehicle is then.
+    plan: Option<LandingPlan>,
+}
+
+#[derive(Debug, Clone)]
+struct LandingPlan {
+    t0_us: u64,
+    trajectory: Trajectory,
+    /// Lowest point so far and when it was reached, for touchdown.
+    progress: Option<(f64, u64)>,
+}
+
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     cfg: SupervisorConfig,
     vehicle: Vehicle,
     laws: LawsConfig,
     period_s: f64,
-    mode: Mode,
+    phase: Phase,
     detector: Detector,
     quad: QuadController,
     target: Option<QuadTarget>,
-    law: Option<Law>,
-    /// Whether `law` is still the backstepping hand-over law of a PID configuration.
-    handover: bool,
-    pair: Option<Pair>,
-    plan: Option<(u64, Trajectory)>,
     last: Command,
     last_time_us: Option<u64>,
-    progress: Option<(f64, u64)>,
     telemetry: Telemetry,
     detections: [Option<Detection>; 4],
     reference: Option<Vector3<f64>>,
@@ -255,29 +317,25 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    pub fn new(
-        cfg: SupervisorConfig,
-        vehicle: &Vehicle,
-        laws: &LawsConfig,
-        quad: &QuadGains,
-        detector: &DetectorConfig,
-        period_s: f64,
-    ) -> Self {
+    pub fn new(cfg: SupervisorConfig, flight: &FlightConfig) -> Self {
+        let FlightConfig {
+            vehicle,
+            laws,
+            quad,
+            detector,
+            period_s,
+        } = flight;
+        let period_s = *period_s;
         Self {
             vehicle: vehicle.clone(),
             laws: laws.clone(),
             period_s,
-            mode: Mode::Waiting,
+            phase: Phase::Waiting,
             detector: Detector::new(detector, vehicle),
             quad: QuadController::new(quad, vehicle, period_s),
             target: None,
-            law: None,
-            handover: false,
-            pair: None,
-            plan: None,
             last: Command::default(),
             last_time_us: None,
-            progress: None,
             telemetry: Telemetry::Waiting,
             detections: [None; 4],
             reference: None,
@@ -293,14 +351,20 @@ impl Supervisor {
     }
 
     pub fn mode(&self) -> Mode {
-        self.mode
+        self.phase.mode()
     }
     pub fn pair(&self) -> Option<Pair> {
-        self.pair
+        match &self.phase {
+            Phase::Emergency(e) => Some(e.pair),
+            _ => None,
+        }
     }
     /// The law flying now (the hand-over law until the configured one engages).
     pub fn flying_law(&self) -> Option<LawKind> {
-        self.law.as_ref().map(Law::kind)
+        match &self.phase {
+            Phase::Emergency(e) => Some(e.law.kind()),
+            _ => None,
+        }
     }
     pub fn telemetry(&self) -> Telemetry {
         self.telemetry
@@ -361,9 +425,12 @@ impl Supervisor {
         }
     }
 
-    fn set_mode(&mut self, m: Mode, ev: &mut Events) {
-        if m != self.mode {
-            self.mode = m;
+    /// Move to `next`, reporting a change of mode.
+    fn enter(&mut self, next: Phase, ev: &mut Events) {
+        let m = next.mode();
+        let changed = m != self.phase.mode();
+        self.phase = next;
+        if changed {
             ev.push(Event::Mode(m));
         }
     }
@@ -374,75 +441,67 @@ impl Supervisor {
             return;
         }
         self.detections[idx] = Some(d);
-        match self.mode {
-            Mode::Nominal => {
+        match &self.phase {
+            Phase::Nominal => {
                 let pair = Pair::surviving(d.motor);
-                let off = d.motor.opposite();
-                ev.push(Event::Failure {
-                    detection: d,
-                    off: Some(off),
-                    pair: Some(pair),
-                    law: self.cfg.law,
-                });
-                self.pair = Some(pair);
-                self.handover =
-                    self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
-                let first = if self.handover {
+                let handover = self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
+                let first = if handover {
                     LawKind::Backstepping
                 } else {
                     self.cfg.law
                 };
-                self.law = Some(Law::new(
-                    first,
-                    &self.laws,
-                    &self.vehicle,
+                ev.push(Event::Failure {
+                    detection: d,
+                    off: Some(d.motor.opposite()),
+                    pair: Some(pair),
+                    law: self.cfg.law,
+                    handover: handover.then_some(first),
+                });
+                let law = Law::new(first, &self.laws, &self.vehicle, pair, self.period_s);
+                let e = Emergency {
                     pair,
-                    self.period_s,
-                ));
-                // The plan is made at the next state, from where the vehicle is then.
-                self.plan = None;
-                self.set_mode(Mode::Emergency, ev);
+                    law,
+                    handover,
+                    plan: None,
+                };
+                self.enter(Phase::Emergency(e), ev);
             }
-            Mode::Emergency => {
-                let flying = self.pair.is_some_and(|p| p.is_active(d.motor));
+            Phase::Emergency(e) => {
+                let flying = e.pair.is_active(d.motor);
                 ev.push(Event::Failure {
                     detection: d,
                     off: None,
-                    pair: self.pair,
+                    pair: Some(e.pair),
                     law: self.cfg.law,
+                    handover: None,
                 });
                 if flying {
                     self.terminate(Termination::FlyingMotorFailed(d.motor), ev);
                 }
             }
-            Mode::Waiting | Mode::Landed | Mode::Terminated => {
+            Phase::Waiting | Phase::Landed | Phase::Terminated => {
                 // On the ground the motors stay off; just say so.
                 ev.push(Event::Failure {
                     detection: d,
                     off: None,
                     pair: None,
                     law: self.cfg.law,
+                    handover: None,
                 });
             }
         }
     }
 
     fn terminate(&mut self, why: Termination, ev: &mut Events) {
-        self.law = None;
-        self.last = Command {
-            speeds: [0.0; 4],
-            armed: false,
-            send: true,
-            saturated: false,
-        };
+        self.last = Command::OFF;
         ev.push(Event::Terminated(why));
-        self.set_mode(Mode::Terminated, ev);
+        self.enter(Phase::Terminated, ev);
     }
 
     /// One control step on an accepted state at vehicle time `time_us`.
     pub fn step(&mut self, time_us: u64, state: &State) -> (Command, Events) {
         let mut ev = Events::default();
-        if self.last_time_us.is_some_and(|t| time_us <= t) && self.mode != Mode::Waiting {
+        if self.last_time_us.is_some_and(|t| time_us <= t) && self.mode() != Mode::Waiting {
             // Not newer than the last step: a re-sent state in lockstep, or a late one whose
             // period was already flown on a prediction. Answer the same again; a late
             // measurement still becomes the base of the next prediction.
@@ -460,7 +519,7 @@ impl Supervisor {
     /// Safety checks and touchdown are judged only on measured states, so missing data is
     /// never taken for a tumble. None when there is nothing to fly on.
     pub fn coast(&mut self, time_us: u64) -> Option<(Command, Events)> {
-        if !matches!(self.mode, Mode::Nominal | Mode::Emergency) {
+        if !matches!(self.mode(), Mode::Nominal | Mode::Emergency) {
             return None;
         }
         let last = self.last_time_us.filter(|&t| time_us > t)?;
@@ -484,23 +543,32 @@ impl Supervisor {
             self.telemetry = t;
             ev.push(Event::Telemetry(t));
         }
-        if self.mode == Mode::Waiting {
+        if matches!(self.phase, Phase::Waiting) {
             self.start(time_us, state, ev);
         }
         // The laws fly the state predicted for when this command acts; safety checks and
         // touchdown use the measured one.
         let predicted = self.predictor.predict(state);
         let state = &predicted;
-        let cmd = match self.mode {
-            Mode::Waiting => Command::default(),
-            Mode::Nominal => self.nominal(state),
-            Mode::Emergency => self.emergency(time_us, state, measured, ev),
-            Mode::Landed | Mode::Terminated => Command {
-                speeds: [0.0; 4],
-                armed: false,
-                send: true,
-                saturated: false,
-            },
+        let cmd = match std::mem::replace(&mut self.phase, Phase::Waiting) {
+            Phase::Waiting => Command::default(),
+            Phase::Nominal => {
+                self.phase = Phase::Nominal;
+                self.nominal(state)
+            }
+            Phase::Emergency(e) => {
+                // Taken out for the step; `emergency` does not look at `self.phase`.
+                let (next, cmd) = self.emergency(e, time_us, state, measured, ev);
+                if next.mode() != Mode::Emergency {
+                    ev.push(Event::Mode(next.mode()));
+                }
+                self.phase = next;
+                cmd
+            }
+            p @ (Phase::Landed | Phase::Terminated) => {
+                self.phase = p;
+                Command::OFF
+            }
         };
         self.predictor.record(&cmd.speeds);
         self.last = cmd;
@@ -513,37 +581,37 @@ impl Supervisor {
             position: target,
             yaw,
         });
-        if let Some(s) = self.cfg.start.clone() {
-            let pair = Pair::surviving(s.failed_motor);
-            self.pair = Some(pair);
-            self.law = Some(Law::new(
-                self.cfg.law,
-                &self.laws,
-                &self.vehicle,
-                pair,
-                self.period_s,
-            ));
-            let legs: Vec<(f64, Boundary)> = s
-                .legs
-                .iter()
-                .map(|l| (l.duration_s, Boundary::rest(Vector3::from(l.to_m))))
-                .collect();
-            let traj = Trajectory::new(0.0, Boundary::rest(state.position), &legs, Tail::Hold);
-            ev.push(Event::Plan {
-                landing: traj.end().position,
-            });
-            self.plan = Some((time_us, traj));
-            let idx = s.failed_motor.index();
-            let d = Detection {
-                motor: s.failed_motor,
-                cause: Cause::Flag,
-                time_us,
-            };
-            self.detections[idx] = Some(d);
-            self.set_mode(Mode::Emergency, ev);
-        } else {
-            self.set_mode(Mode::Nominal, ev);
-        }
+        let Some(s) = self.cfg.start.clone() else {
+            self.enter(Phase::Nominal, ev);
+            return;
+        };
+        let pair = Pair::surviving(s.failed_motor);
+        let law = Law::new(self.cfg.law, &self.laws, &self.vehicle, pair, self.period_s);
+        let legs: Vec<(f64, Boundary)> = s
+            .legs
+            .iter()
+            .map(|l| (l.duration_s, Boundary::rest(Vector3::from(l.to_m))))
+            .collect();
+        let trajectory = Trajectory::new(0.0, Boundary::rest(state.position), &legs, Tail::Hold);
+        ev.push(Event::Plan {
+            landing: trajectory.end().position,
+        });
+        self.detections[s.failed_motor.index()] = Some(Detection {
+            motor: s.failed_motor,
+            cause: Cause::Flag,
+            time_us,
+        });
+        let e = Emergency {
+            pair,
+            law,
+            handover: false,
+            plan: Some(LandingPlan {
+                t0_us: time_us,
+                trajectory,
+                progress: None,
+            }),
+        };
+        self.enter(Phase::Emergency(e), ev);
     }
 
     fn nominal(&mut self, state: &State) -> Command {
@@ -561,20 +629,23 @@ impl Supervisor {
         }
     }
 
+    /// One step of birotor flight: the next phase (still `Emergency`, or `Landed`/`Terminated`)
+    /// and the command. Pushes every event but the change of mode.
     fn emergency(
         &mut self,
+        mut e: Emergency,
         time_us: u64,
         state: &State,
         measured: Option<&State>,
         ev: &mut Events,
-    ) -> Command {
+    ) -> (Phase, Command) {
         if measured.is_some_and(|m| m.tilt() > self.cfg.terminate_tilt_deg.to_radians()) {
-            self.terminate(Termination::Tilt, ev);
-            return self.last;
+            ev.push(Event::Terminated(Termination::Tilt));
+            return (Phase::Terminated, Command::OFF);
         }
-        if self.plan.is_none() {
+        let plan = e.plan.get_or_insert_with(|| {
             let drag = Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
-            let traj = emergency_landing(
+            let trajectory = emergency_landing(
                 0.0,
                 state.position,
                 state.velocity,
@@ -585,76 +656,53 @@ impl Supervisor {
             );
             ev.push(Event::Plan {
                 landing: Vector3::new(
-                    traj.end().position.x,
-                    traj.end().position.y,
+                    trajectory.end().position.x,
+                    trajectory.end().position.y,
                     self.cfg.ground_z_m,
                 ),
             });
-            self.plan = Some((time_us, traj));
-            self.progress = None;
-        }
-        let (t0, traj) = match &self.plan {
-            Some(p) => (p.0, &p.1),
-            None => return self.last,
-        };
+            LandingPlan {
+                t0_us: time_us,
+                trajectory,
+                progress: None,
+            }
+        });
         let lead = self.predictor.delay_periods() as f64 * self.period_s;
-        let t = time_us.saturating_sub(t0) as f64 * 1e-6 + lead;
+        let t = time_us.saturating_sub(plan.t0_us) as f64 * 1e-6 + lead;
+        let traj = &plan.trajectory;
         let r: Reference = traj.reference(t);
         let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
-        if descending && measured.is_some_and(|m| self.touched_down(time_us, m)) {
+        let td = &self.cfg.touchdown;
+        if descending && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
+        {
             ev.push(Event::Touchdown);
-            self.law = None;
-            self.set_mode(Mode::Landed, ev);
-            return Command {
-                speeds: [0.0; 4],
-                armed: false,
-                send: true,
-                saturated: false,
-            };
+            return (Phase::Landed, Command::OFF);
         }
-        if self.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
-            if let Some(pair) = self.pair {
-                self.handover = false;
-                let mut pid =
-                    Law::new(LawKind::Pid, &self.laws, &self.vehicle, pair, self.period_s);
-                // Bumpless: the PID's θd filter starts where the hand-over law's is.
-                if let Some((y, dy)) = self
-                    .law
-                    .as_mut()
-                    .and_then(|l| l.attitude_loop().filter().state())
-                {
-                    pid.attitude_loop().filter_mut().start_at(y, dy);
-                }
-                self.law = Some(pid);
-                ev.push(Event::Engaged(LawKind::Pid));
+        if e.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
+            e.handover = false;
+            let mut pid = Law::new(
+                LawKind::Pid,
+                &self.laws,
+                &self.vehicle,
+                e.pair,
+                self.period_s,
+            );
+            // Bumpless: the PID's θd filter starts where the hand-over law's is.
+            if let Some((y, dy)) = e.law.attitude_loop().filter().state() {
+                pid.attitude_loop().filter_mut().start_at(y, dy);
             }
+            e.law = pid;
+            ev.push(Event::Engaged(LawKind::Pid));
         }
-        let Some(law) = self.law.as_mut() else {
-            return self.last;
-        };
-        let out = law.step(state, &r);
+        let out = e.law.step(state, &r);
         self.reference = Some(r.position);
-        Command {
+        let cmd = Command {
             speeds: out.speeds,
             armed: true,
             send: true,
             saturated: out.saturated,
-        }
-    }
-
-    fn touched_down(&mut self, time_us: u64, state: &State) -> bool {
-        let z = state.position.z;
-        let td = &self.cfg.touchdown;
-        match self.progress {
-            Some((z0, _)) if z > z0 + td.progress_m => self.progress = Some((z, time_us)),
-            None => self.progress = Some((z, time_us)),
-            _ => {}
-        }
-        let since = self
-            .progress
-            .map(|(_, t)| time_us.saturating_sub(t) as f64 * 1e-6)
-            .unwrap_or(0.0);
-        since >= td.hold_s && state.velocity.z.abs() < td.max_vertical_speed_m_s
+        };
+        (Phase::Emergency(e), cmd)
     }
 
     /// What to send while no fresh state has come for `stale_s` of wall time: hover thrust with
@@ -667,8 +715,8 @@ impl Supervisor {
             1.0
         };
         let u = self.vehicle.weight_n() * fraction;
-        let cmd = match self.mode {
-            Mode::Nominal if self.cfg.nominal == NominalRole::Fly => {
+        let cmd = match &self.phase {
+            Phase::Nominal if self.cfg.nominal == NominalRole::Fly => {
                 let q = invert_quad(&self.vehicle, u, &Vector3::zeros());
                 Command {
                     speeds: q.speeds,
@@ -677,24 +725,40 @@ impl Supervisor {
                     saturated: q.saturated,
                 }
             }
-            Mode::Emergency => match self.pair {
-                Some(pair) => {
-                    let p = invert_pair(&self.vehicle, pair, u, 0.0);
-                    Command {
-                        speeds: p.speeds,
-                        armed: true,
-                        send: true,
-                        saturated: p.saturated,
-                    }
+            Phase::Emergency(e) => {
+                let p = invert_pair(&self.vehicle, e.pair, u, 0.0);
+                Command {
+                    speeds: p.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: p.saturated,
                 }
-                None => self.last,
-            },
-            _ => Command {
-                send: self.mode != Mode::Waiting && self.cfg.nominal == NominalRole::Fly,
+            }
+            p => Command {
+                send: !matches!(p, Phase::Waiting) && self.cfg.nominal == NominalRole::Fly,
                 ..self.last
             },
         };
         self.last = cmd;
         cmd
     }
+}
+
+/// Touchdown: slow, and no descent progress for `hold_s`.
+fn touched_down(
+    td: &TouchdownConfig,
+    progress: &mut Option<(f64, u64)>,
+    time_us: u64,
+    state: &State,
+) -> bool {
+    let z = state.position.z;
+    match *progress {
+        Some((z0, _)) if z > z0 + td.progress_m => *progress = Some((z, time_us)),
+        None => *progress = Some((z, time_us)),
+        _ => {}
+    }
+    let since = progress
+        .map(|(_, t)| time_us.saturating_sub(t) as f64 * 1e-6)
+        .unwrap_or(0.0);
+    since >= td.hold_s && state.velocity.z.abs() < td.max_vertical_speed_m_s
 }

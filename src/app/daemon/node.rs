@@ -9,6 +9,7 @@ use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
 use crate::flight::detector::{EscFlags, EscSample, Telemetry};
 use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
+use crate::flight::rotors::Pair;
 use crate::flight::state::State;
 use crate::flight::supervisor::{Command, Event, Events, Mode, Supervisor, Termination};
 use crate::link::convert::{
@@ -159,6 +160,22 @@ pub struct Node {
 /// costs a few dozen lines, not megabytes.
 fn loud(n: u64) -> bool {
     n <= 3 || n.is_power_of_two()
+}
+
+/// The CRITICAL text for the failure that starts birotor flight, naming the law that flies:
+/// "motor 2 failed, 4 off: 1+3, backstepping→pid" (STATUSTEXT holds 50 bytes; the longest fits).
+fn failure_text(
+    motor: Motor,
+    off: Motor,
+    pair: Pair,
+    law: LawKind,
+    handover: Option<LawKind>,
+) -> String {
+    let laws = match handover {
+        Some(h) => format!("{}→{}", h.name(), law.name()),
+        None => law.name().to_string(),
+    };
+    format!("motor {motor} failed, {off} off: {}, {laws}", pair.label())
 }
 
 /// Bit pattern of a state, to tell a lockstep re-send (same stamp, same content) from a new one.
@@ -739,14 +756,10 @@ impl Node {
                     off,
                     pair,
                     law,
+                    handover,
                 } => {
                     let s = match (off, pair) {
-                        (Some(o), Some(p)) => format!(
-                            "motor {} failed, {o} off: birotor {}, {}",
-                            detection.motor,
-                            p.label(),
-                            law.name()
-                        ),
+                        (Some(o), Some(p)) => failure_text(detection.motor, o, p, law, handover),
                         _ => format!(
                             "motor {} failed ({})",
                             detection.motor,
@@ -974,5 +987,35 @@ impl Node {
             }
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_failure_text_names_the_flying_laws_and_fits_a_statustext() {
+        let [m1, m2, _, m4] = Motor::ALL;
+        let t = failure_text(
+            m2,
+            m4,
+            Pair::Pitch13,
+            LawKind::Pid,
+            Some(LawKind::Backstepping),
+        );
+        assert_eq!(t, "motor 2 failed, 4 off: 1+3, backstepping→pid");
+        let t = failure_text(m1, m1.opposite(), Pair::Roll24, LawKind::Backstepping, None);
+        assert_eq!(t, "motor 1 failed, 3 off: 2+4, backstepping");
+        for m in Motor::ALL {
+            for (law, handover) in [
+                (LawKind::Pid, Some(LawKind::Backstepping)),
+                (LawKind::Pid, None),
+                (LawKind::Backstepping, None),
+            ] {
+                let t = failure_text(m, m.opposite(), Pair::surviving(m), law, handover);
+                assert!(t.len() <= 50, "{t:?} is {} bytes", t.len());
+            }
+        }
     }
 }
