@@ -415,6 +415,10 @@ impl Sitl {
     }
 
     async fn report_events(&mut self, ev: &VehicleEvents) {
+        if ev.dropped() > 0 {
+            // Only more failures scheduled at one instant than fit: they all took effect.
+            tracing::warn!(dropped = ev.dropped(), "vehicle events not reported");
+        }
         for e in ev.iter().copied() {
             match e {
                 VehicleEvent::Failure { motor, kind, t_us } => {

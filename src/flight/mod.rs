@@ -11,6 +11,7 @@ pub mod planner;
 pub mod plant;
 pub mod predictor;
 pub mod quad;
+pub mod queue;
 pub mod rotors;
 pub mod state;
 pub mod supervisor;

@@ -10,6 +10,7 @@ use super::motor::Motor;
 use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
 use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
+use super::queue::Queue;
 use super::rotors::{invert_pair, invert_quad, Pair};
 use super::state::State;
 use super::vehicle::Vehicle;
@@ -199,26 +200,26 @@ pub enum Termination {
     Tilt,
 }
 
-/// A small fixed queue of events, so that a step allocates nothing.
-#[derive(Debug, Clone, Default)]
-pub struct Events {
-    items: [Option<Event>; 6],
-    len: usize,
-}
+/// The events of one call, at most `MAX_EVENTS`; the capacity leaves room and a
+/// `debug_assert` on every public call catches a miscount in the tests.
+pub type Events = Queue<Event, 8>;
 
-impl Events {
-    fn push(&mut self, e: Event) {
-        if self.len < self.items.len() {
-            self.items[self.len] = Some(e);
-            self.len += 1;
-        }
-    }
-    pub fn iter(&self) -> impl Iterator<Item = &Event> {
-        self.items[..self.len].iter().flatten()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
+/// The most events one call can report. The detector reports at most one detection per call:
+/// its failure, with a termination and a mode change (3), then a telemetry change (4). A control
+/// step then adds at most: from WAITING, after a failure on the ground (1 + 1), the explicit
+/// start's plan and mode (4) and a tilt termination with its mode (6); from NOMINAL, after the
+/// failure and mode (2 + 1), the landing plan (4) and a tilt termination or a touchdown, each
+/// with its mode (6); the hand-over's `Engaged` excludes both of those.
+const MAX_EVENTS: usize = 6;
+
+fn checked(ev: Events) -> Events {
+    debug_assert!(
+        ev.len() <= MAX_EVENTS && ev.dropped() == 0,
+        "{} events ({} dropped): {ev:?}",
+        ev.len(),
+        ev.dropped()
+    );
+    ev
 }
 
 /// One answer to the vehicle.
@@ -402,7 +403,7 @@ impl Supervisor {
         let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
         let d = self.detector.update(&cmd, s);
         self.after_detector(d, &mut ev);
-        ev
+        checked(ev)
     }
 
     /// ESC_INFO arrived.
@@ -411,7 +412,7 @@ impl Supervisor {
         let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
         let d = self.detector.update_flags(&cmd, f);
         self.after_detector(d, &mut ev);
-        ev
+        checked(ev)
     }
 
     fn after_detector(&mut self, d: Option<Detection>, ev: &mut Events) {
@@ -511,7 +512,7 @@ impl Supervisor {
             return (self.last, ev);
         }
         self.fly(time_us, state, Some(state), &mut ev);
-        (self.last, ev)
+        (self.last, checked(ev))
     }
 
     /// A control step without a measurement (the state for this period was lost): fly the
@@ -529,7 +530,7 @@ impl Supervisor {
         let state = self.predictor.propagate(&from, &cmd, dt);
         let mut ev = Events::default();
         self.fly(time_us, &state, None, &mut ev);
-        Some((self.last, ev))
+        Some((self.last, checked(ev)))
     }
 
     fn fly(&mut self, time_us: u64, state: &State, measured: Option<&State>, ev: &mut Events) {

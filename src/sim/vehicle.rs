@@ -5,6 +5,7 @@ use crate::config::{ConfigError, KeyError, Validate};
 use crate::flight::motor::Motor;
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::quad::{QuadController, QuadGains, QuadTarget};
+use crate::flight::queue::Queue;
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
 use crate::sim::estimate::Estimator;
@@ -208,24 +209,9 @@ pub enum Denied {
     Instance,
 }
 
-/// Up to 8 events per call, without allocating.
-#[derive(Debug, Clone, Default)]
-pub struct VehicleEvents {
-    items: [Option<VehicleEvent>; 8],
-    len: usize,
-}
-
-impl VehicleEvents {
-    fn push(&mut self, e: VehicleEvent) {
-        if self.len < self.items.len() {
-            self.items[self.len] = Some(e);
-            self.len += 1;
-        }
-    }
-    pub fn iter(&self) -> impl Iterator<Item = &VehicleEvent> {
-        self.items[..self.len].iter().flatten()
-    }
-}
+/// Up to 8 events per call, without allocating. A scenario may schedule more failures at one
+/// instant than fit: they all take effect, and the shell logs `dropped()`.
+pub type VehicleEvents = Queue<VehicleEvent, 8>;
 
 pub const FAILURE_UNIT_SYSTEM_MOTOR: f32 = 101.0;
 pub const FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL: f32 = 105.0;

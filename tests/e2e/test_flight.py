@@ -78,7 +78,7 @@ def test_hover_motor2_off(rig, law):
     text = detection_text(r)
     assert "motor 2" in text and "1+3" in text and law in text, text
     # Configured for the PID, backstepping flies the spin-up (daemon.toml pid_engage_spin_rad_s).
-    flies = "backstepping→pid" if law == "pid" else "backstepping"
+    flies = "backstepping->pid" if law == "pid" else "backstepping"
     assert text.endswith(flies) and len(text.encode()) <= 50, text
 
 

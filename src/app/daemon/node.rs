@@ -163,7 +163,8 @@ fn loud(n: u64) -> bool {
 }
 
 /// The CRITICAL text for the failure that starts birotor flight, naming the law that flies:
-/// "motor 2 failed, 4 off: 1+3, backstepping→pid" (STATUSTEXT holds 50 bytes; the longest fits).
+/// "motor 2 failed, 4 off: 1+3, backstepping->pid". ASCII, because ground stations (pymavlink
+/// too) read STATUSTEXT as ASCII; 50 bytes, and the longest fits.
 fn failure_text(
     motor: Motor,
     off: Motor,
@@ -172,7 +173,7 @@ fn failure_text(
     handover: Option<LawKind>,
 ) -> String {
     let laws = match handover {
-        Some(h) => format!("{}→{}", h.name(), law.name()),
+        Some(h) => format!("{}->{}", h.name(), law.name()),
         None => law.name().to_string(),
     };
     format!("motor {motor} failed, {off} off: {}, {laws}", pair.label())
@@ -734,6 +735,10 @@ impl Node {
     }
 
     fn events(&mut self, ev: &Events, out: &mut Outbox) {
+        if ev.dropped() > 0 {
+            // The supervisor's capacity is proven enough (supervisor::MAX_EVENTS): a bug.
+            tracing::error!(dropped = ev.dropped(), "supervisor events lost");
+        }
         for e in ev.iter().copied() {
             let g = Dest::Link(LinkName::Gcs);
             let t = self.vehicle_us;
@@ -1004,7 +1009,7 @@ mod tests {
             LawKind::Pid,
             Some(LawKind::Backstepping),
         );
-        assert_eq!(t, "motor 2 failed, 4 off: 1+3, backstepping→pid");
+        assert_eq!(t, "motor 2 failed, 4 off: 1+3, backstepping->pid");
         let t = failure_text(m1, m1.opposite(), Pair::Roll24, LawKind::Backstepping, None);
         assert_eq!(t, "motor 1 failed, 3 off: 2+4, backstepping");
         for m in Motor::ALL {
