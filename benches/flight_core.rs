@@ -1,6 +1,7 @@
 //! `cargo bench --bench flight_core`: one law step of each controller, and one whole 30 s
 //! case-study run (plant at 1 kHz, law at 100 Hz; no CSV, no plotting).
-use birotor::flight::law::{Law, LawKind, Reference};
+use birotor::flight::law::{Law, LawKind};
+use birotor::flight::reference::Reference;
 use birotor::flight::rotors::Pair;
 use birotor::flight::state::State;
 use birotor::sim::run::{run, Sim};

@@ -1,7 +1,8 @@
 //! Backstepping law, chapter (2.15)–(2.20), SPEC §5: the planar part is designed along the one
 //! horizontal direction the pair can push, β = [cos χ, sin χ], χ = ψ (1+3) or ψ + π/2 (2+4).
+use super::attitude::{AttitudeGains, AttitudeLoop, LawOutput, TiltLimits};
 use super::filter::FilterConfig;
-use super::law::{AttitudeGains, AttitudeLoop, LawOutput, Reference, TiltLimits};
+use super::reference::Reference;
 use super::rotors::Pair;
 use super::state::{euler_rates, State};
 use super::vehicle::Vehicle;

@@ -1,5 +1,6 @@
 //! The deterministic flight core: no I/O, no clocks, no globals.
 pub mod affine;
+pub mod attitude;
 pub mod backstepping;
 pub mod clock;
 pub mod detector;
@@ -12,6 +13,7 @@ pub mod plant;
 pub mod predictor;
 pub mod quad;
 pub mod queue;
+pub mod reference;
 pub mod rotors;
 pub mod state;
 pub mod supervisor;

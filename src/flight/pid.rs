@@ -1,6 +1,7 @@
 //! PID-based (feedback-linearising) law, chapter (2.6)–(2.14), SPEC §4.
+use super::attitude::{AttitudeGains, AttitudeLoop, LawOutput, TiltLimits};
 use super::filter::FilterConfig;
-use super::law::{AttitudeGains, AttitudeLoop, LawOutput, Reference, TiltLimits};
+use super::reference::Reference;
 use super::rotors::Pair;
 use super::state::State;
 use super::vehicle::Vehicle;

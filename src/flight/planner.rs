@@ -1,6 +1,6 @@
 //! Reference trajectories: 7th-order polynomial segments with position, velocity, acceleration and
 //! jerk given at both ends, followed by a hold or a constant-velocity descent.
-use super::law::Reference;
+use super::reference::Reference;
 use crate::config::{positive, KeyError, Validate};
 use nalgebra::{Matrix4, Vector3, Vector4};
 use serde::{Deserialize, Serialize};

@@ -1,7 +1,7 @@
 //! Nominal quadrotor position controller (all four motors): a speed- and acceleration-limited
 //! reference, position PD to a desired acceleration, thrust and desired attitude (tilt limited),
 //! attitude PD on the quaternion error with gyroscopic compensation, and the quadrotor mixer.
-use super::law::Reference;
+use super::reference::Reference;
 use super::rotors::invert_quad;
 use super::state::State;
 use super::vehicle::Vehicle;

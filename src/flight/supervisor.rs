@@ -5,12 +5,13 @@
 //! landing plan to touchdown (LANDED, motors off). A failure of a flying motor in birotor flight,
 //! or a tilt past the limit, terminates (all motors off).
 use super::detector::{Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, Telemetry};
-use super::law::{Law, LawKind, LawsConfig, Reference};
+use super::law::{Law, LawKind, LawsConfig};
 use super::motor::Motor;
 use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
 use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
 use super::queue::Queue;
+use super::reference::Reference;
 use super::rotors::{invert_pair, invert_quad, Pair};
 use super::state::State;
 use super::vehicle::Vehicle;

@@ -2,46 +2,13 @@
 //! tumble rate and a tilt from the dead motor's torque, and maybe some speed. Each case is a run of
 //! the base scenario from a different initial state; it passes if the tilt is back under the
 //! settle limit in time and the vehicle touches down near the planned point.
+use super::envelope_grid::Grid;
 use super::run::{run, Summary};
 use super::scenario::Scenario;
-use crate::config::{all_non_negative, positive, KeyError, Validate};
 use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::fmt::Write as _;
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Grid {
-    /// Failed motors to try (each picks its pair).
-    pub failed_motors: Vec<Motor>,
-    /// Initial spin magnitude, signed by the pair.
-    pub spins_rad_s: Vec<f64>,
-    /// Initial body rate about a horizontal body axis: magnitudes and axis directions from x_b.
-    pub rates_rad_s: Vec<f64>,
-    pub rate_directions_deg: Vec<f64>,
-    pub tilts_deg: Vec<f64>,
-    pub tilt_directions_deg: Vec<f64>,
-    pub speeds_m_s: Vec<f64>,
-    pub speed_directions_deg: Vec<f64>,
-    pub settle_tilt_deg: f64,
-    pub settle_within_s: f64,
-    pub landing_tolerance_m: f64,
-}
-
-impl Validate for Grid {
-    fn validate(&self) -> Result<(), KeyError> {
-        all_non_negative("spins_rad_s", &self.spins_rad_s)?;
-        all_non_negative("rates_rad_s", &self.rates_rad_s)?;
-        all_non_negative("tilts_deg", &self.tilts_deg)?;
-        for &v in &self.speeds_m_s {
-            crate::config::in_range("speeds_m_s", v, 0.0, crate::config::bounds::MAX_SPEED)?;
-        }
-        positive("settle_tilt_deg", self.settle_tilt_deg)?;
-        crate::config::positive_duration("settle_within_s", self.settle_within_s)?;
-        positive("landing_tolerance_m", self.landing_tolerance_m)
-    }
-}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Case {

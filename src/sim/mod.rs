@@ -1,6 +1,7 @@
 //! The offline simulator: scenarios, runs over the plant, and their report.
 pub mod campaign;
 pub mod envelope;
+pub mod envelope_grid;
 pub mod esc;
 pub mod estimate;
 pub mod mismatch;

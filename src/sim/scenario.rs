@@ -31,7 +31,7 @@ pub struct Scenario {
     pub laws: LawsConfig,
     /// The handover envelope to sweep (`birotor envelope`).
     #[serde(default)]
-    pub envelope: Option<crate::sim::envelope::Grid>,
+    pub envelope: Option<super::envelope_grid::Grid>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
