@@ -16,6 +16,7 @@ use birotor::app::daemon::{self, DaemonOptions};
 use birotor::app::daemon_config::DaemonConfig;
 use birotor::app::sitl::{self, SitlOptions};
 use birotor::flight::law::LawKind;
+use birotor::flight::motor::Motor;
 use birotor::link::convert::{esc_status_message, odometry_from_state};
 use birotor::link::{decode, DecodeCounters, Endpoint, Framer, MavMessage, UdpLink};
 use birotor::sim::vehicle::{FailureKind, ScheduledFailure, SimVehicle, SitlScenario};
@@ -140,7 +141,7 @@ fn hover_with_failure(law: LawKind, delay_ms: f64) -> (SitlScenario, DaemonConfi
     let mut scn = SitlScenario::load(Path::new("config/sitl-hover.toml"), &[]).expect("scenario");
     scn.failures = vec![ScheduledFailure {
         t_s: 5.0,
-        motor: 2,
+        motor: Motor::ALL[1],
         kind: FailureKind::Off,
     }];
     let mut cfg = DaemonConfig::load(Path::new("config/daemon.toml"), &[]).expect("cfg");

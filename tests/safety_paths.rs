@@ -15,7 +15,7 @@ use birotor::flight::rotors::{invert_pair, invert_quad, Pair};
 use birotor::flight::state::State;
 use birotor::flight::supervisor::{Event, Mode, Termination};
 use birotor::flight::vehicle::Vehicle;
-use birotor::sim::vehicle::{SimVehicle, SitlScenario};
+use birotor::sim::vehicle::{Denied, SimVehicle, SitlScenario, VehicleEvents};
 use flight::{config, hover_start, EscNoise, Flight};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
@@ -272,24 +272,35 @@ fn sitl_vehicle() -> SimVehicle {
     SimVehicle::new(&s)
 }
 
+/// MAV_CMD_INJECT_FAILURE's parameters, decoded at the link and applied to the vehicle.
+fn inject(
+    v: &mut SimVehicle,
+    unit: f32,
+    kind: f32,
+    instance: f32,
+    mask: f32,
+) -> Result<VehicleEvents, Denied> {
+    birotor::link::convert::injection(unit, kind, instance, mask).map(|j| v.inject(j))
+}
+
 #[test]
 fn injection_by_instance_zero_bitmask_and_ok() {
     use MotorHealth::*;
     let nan = f32::NAN;
     // param3 = 0: every motor.
     let mut v = sitl_vehicle();
-    let ev = v.inject(101.0, 1.0, 0.0, nan).expect("instance 0");
+    let ev = inject(&mut v, 101.0, 1.0, 0.0, nan).expect("instance 0");
     assert_eq!(ev.iter().count(), 4);
     assert_eq!(v.plant().health(), &[Off; 4]);
     // param3 = NaN: the bitmask in param4 (0b0101 = motors 1 and 3), propeller lost.
     let mut v = sitl_vehicle();
-    v.inject(101.0, 4.0, nan, 5.0).expect("bitmask");
+    inject(&mut v, 101.0, 4.0, nan, 5.0).expect("bitmask");
     assert_eq!(v.plant().health(), &[PropLost, Ok, PropLost, Ok]);
     // FAILURE_TYPE_OK on motor 1 restores it alone.
-    v.inject(101.0, 0.0, 1.0, nan).expect("ok");
+    inject(&mut v, 101.0, 0.0, 1.0, nan).expect("ok");
     assert_eq!(v.plant().health(), &[Ok, Ok, PropLost, Ok]);
     // A single motor by number.
-    v.inject(101.0, 1.0, 4.0, nan).expect("motor 4");
+    inject(&mut v, 101.0, 1.0, 4.0, nan).expect("motor 4");
     assert_eq!(v.plant().health(), &[Ok, Ok, PropLost, Off]);
     // Denied, and nothing changes: masks outside 1–15 or fractional, motors outside 1–4,
     // unknown failure types and units.
@@ -307,7 +318,7 @@ fn injection_by_instance_zero_bitmask_and_ok() {
         (105.0, 4.0, 0.0, nan),
     ] {
         assert!(
-            v.inject(unit, kind, instance, mask).is_err(),
+            inject(&mut v, unit, kind, instance, mask).is_err(),
             "{unit} {kind} {instance} {mask} was accepted"
         );
         assert_eq!(v.plant().health(), &before);

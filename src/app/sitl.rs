@@ -2,8 +2,8 @@
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
 use super::wire::{shutdown_signal, Wire};
 use crate::link::convert::{
-    attitude_from_state, esc_info_message, esc_status_message, local_position_ned_from_state,
-    odometry_from_state, speeds_from_actuators,
+    attitude_from_state, esc_failure_flags, esc_info_message, esc_status_message,
+    local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
 };
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
@@ -12,7 +12,7 @@ use crate::link::dialect::{
 use crate::link::{
     DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
 };
-use crate::sim::vehicle::{SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
+use crate::sim::vehicle::{Injection, SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
 use anyhow::Context;
 use clap::Args;
 use std::collections::VecDeque;
@@ -468,10 +468,11 @@ impl Sitl {
 
     async fn command(&mut self, c: &COMMAND_LONG_DATA, from_gcs: bool) {
         let result = if c.command == MavCmd::MAV_CMD_INJECT_FAILURE {
-            match self.veh.inject(c.param1, c.param2, c.param3, c.param4) {
-                Ok(ev) => {
+            match crate::link::convert::injection(c.param1, c.param2, c.param3, c.param4) {
+                Ok(injection) => {
+                    let ev = self.veh.inject(injection);
                     self.report_events(&ev).await;
-                    if c.param1 == crate::sim::vehicle::FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
+                    if let Injection::Signal { .. } = injection {
                         let t = if self.veh.signal_cut {
                             "state stream cut"
                         } else {
@@ -575,7 +576,11 @@ impl Sitl {
         if self.veh.flags_changed || t >= self.next_esc_info_us {
             self.veh.flags_changed = false;
             self.next_esc_info_us = t + (1e6 / tel.esc_info_hz) as u64;
-            let info = MavMessage::ESC_INFO(esc_info_message(t, &esc.failure_flags, &esc.online));
+            let info = MavMessage::ESC_INFO(esc_info_message(
+                t,
+                &esc_failure_flags(&esc.failed),
+                &esc.online,
+            ));
             self.emit(false, info.clone()).await;
             self.emit(true, info).await;
         }

@@ -12,12 +12,13 @@ use std::f64::consts::PI;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::dialect::{
-    EscConnectionType, HilActuatorControlsFlags, MavEstimatorType, MavFrame, MavModeFlag,
-    ACTUATOR_OUTPUT_STATUS_DATA, ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, ESC_INFO_DATA,
-    ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA, HIL_ACTUATOR_CONTROLS_DATA,
+    EscConnectionType, EscFailureFlags, HilActuatorControlsFlags, MavEstimatorType, MavFrame,
+    MavModeFlag, ACTUATOR_OUTPUT_STATUS_DATA, ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA,
+    ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA, HIL_ACTUATOR_CONTROLS_DATA,
     LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
 };
 use crate::flight::state::State;
+use crate::sim::vehicle::{Denied, FailureKind, Injection};
 
 /// Plausibility limits for incoming state: beyond these it is a bug or corruption, not flight.
 pub const MAX_POSITION_M: f64 = 1e5;
@@ -28,6 +29,55 @@ pub const QUATERNION_NORM_TOLERANCE: f64 = 0.01;
 
 /// Number of motors the controller flies (ESC index i is motor i+1).
 pub const MOTORS: usize = 4;
+
+/// ESC_INFO failure bits for ESCs that report a failure: ESC_FAILURE_GENERIC (a stopped motor).
+pub fn esc_failure_flags(failed: &[bool; MOTORS]) -> [u16; MOTORS] {
+    failed.map(|f| {
+        if f {
+            EscFailureFlags::ESC_FAILURE_GENERIC.bits()
+        } else {
+            0
+        }
+    })
+}
+
+pub const FAILURE_UNIT_SYSTEM_MOTOR: f32 = 101.0;
+pub const FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL: f32 = 105.0;
+
+/// MAV_CMD_INJECT_FAILURE's parameters (unit, type, instance, bitmask; SPEC §8) as an injection
+/// the SITL vehicle models. Instance 0 is every motor; NaN uses the bitmask in param4.
+pub fn injection(unit: f32, kind: f32, instance: f32, mask: f32) -> Result<Injection, Denied> {
+    if unit == FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
+        return match kind {
+            1.0 => Ok(Injection::Signal { cut: true }),
+            0.0 => Ok(Injection::Signal { cut: false }),
+            _ => Err(Denied::Type),
+        };
+    }
+    if unit != FAILURE_UNIT_SYSTEM_MOTOR {
+        return Err(Denied::Unit);
+    }
+    let kind = match kind {
+        0.0 => FailureKind::Ok,
+        1.0 => FailureKind::Off,
+        4.0 => FailureKind::Prop,
+        _ => return Err(Denied::Type),
+    };
+    let bits: u8 = if instance.is_nan() {
+        if !(mask.is_finite() && (1.0..16.0).contains(&mask) && mask.fract() == 0.0) {
+            return Err(Denied::Instance);
+        }
+        mask as u8
+    } else if instance == 0.0 {
+        0b1111
+    } else if (1.0..=4.0).contains(&instance) && instance.fract() == 0.0 {
+        1 << (instance as u8 - 1)
+    } else {
+        return Err(Denied::Instance);
+    };
+    let motors = [0, 1, 2, 3].map(|i| bits & (1 << i) != 0);
+    Ok(Injection::Motors { motors, kind })
+}
 
 /// Why an incoming message was not turned into a core value.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]

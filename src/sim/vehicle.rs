@@ -209,12 +209,21 @@ pub enum Denied {
     Instance,
 }
 
+/// A failure injection (MAV_CMD_INJECT_FAILURE, as `link::convert::injection` decodes it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Injection {
+    /// Cut (true) or restore (false) the state stream.
+    Signal { cut: bool },
+    /// Put every motor whose flag is set (by index) into `kind`.
+    Motors {
+        motors: [bool; 4],
+        kind: FailureKind,
+    },
+}
+
 /// Up to 8 events per call, without allocating. A scenario may schedule more failures at one
 /// instant than fit: they all take effect, and the shell logs `dropped()`.
 pub type VehicleEvents = Queue<VehicleEvent, 8>;
-
-pub const FAILURE_UNIT_SYSTEM_MOTOR: f32 = 101.0;
-pub const FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL: f32 = 105.0;
 
 pub struct SimVehicle {
     plant: Plant,
@@ -416,51 +425,20 @@ impl SimVehicle {
         });
     }
 
-    /// MAV_CMD_INJECT_FAILURE's parameters (SPEC §8). Instance 0 is every motor; NaN uses the
-    /// bitmask in param4.
-    pub fn inject(
-        &mut self,
-        unit: f32,
-        kind: f32,
-        instance: f32,
-        mask: f32,
-    ) -> Result<VehicleEvents, Denied> {
+    /// Apply an injected failure (SPEC §8).
+    pub fn inject(&mut self, injection: Injection) -> VehicleEvents {
         let mut ev = VehicleEvents::default();
-        if unit == FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
-            match kind {
-                1.0 => self.signal_cut = true,
-                0.0 => self.signal_cut = false,
-                _ => return Err(Denied::Type),
-            }
-            return Ok(ev);
-        }
-        if unit != FAILURE_UNIT_SYSTEM_MOTOR {
-            return Err(Denied::Unit);
-        }
-        let kind = match kind {
-            0.0 => FailureKind::Ok,
-            1.0 => FailureKind::Off,
-            4.0 => FailureKind::Prop,
-            _ => return Err(Denied::Type),
-        };
-        let motors: u8 = if instance.is_nan() {
-            if !(mask.is_finite() && (1.0..16.0).contains(&mask) && mask.fract() == 0.0) {
-                return Err(Denied::Instance);
-            }
-            mask as u8
-        } else if instance == 0.0 {
-            0b1111
-        } else if (1.0..=4.0).contains(&instance) && instance.fract() == 0.0 {
-            1 << (instance as u8 - 1)
-        } else {
-            return Err(Denied::Instance);
-        };
-        for m in Motor::ALL {
-            if motors & (1 << m.index()) != 0 {
-                self.set(m, kind, &mut ev);
+        match injection {
+            Injection::Signal { cut } => self.signal_cut = cut,
+            Injection::Motors { motors, kind } => {
+                for m in Motor::ALL {
+                    if motors[m.index()] {
+                        self.set(m, kind, &mut ev);
+                    }
+                }
             }
         }
-        Ok(ev)
+        ev
     }
 
     /// ESC telemetry now (with the realistic plant's noise).
@@ -471,12 +449,11 @@ impl SimVehicle {
     fn exact_esc(&self) -> EscReading {
         let h = self.plant.health();
         let v = self.plant.vehicle().esc.voltage_v;
-        let generic = crate::link::dialect::EscFailureFlags::ESC_FAILURE_GENERIC.bits();
         EscReading {
             speed_rad_s: *self.plant.rotor_speeds(),
             voltage_v: [v; 4],
             current_a: [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
-            failure_flags: [0, 1, 2, 3].map(|i| if h[i] == MotorHealth::Off { generic } else { 0 }),
+            failed: [0, 1, 2, 3].map(|i| h[i] == MotorHealth::Off),
             online: [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
         }
     }
@@ -488,6 +465,7 @@ pub struct EscReading {
     pub speed_rad_s: [f64; 4],
     pub voltage_v: [f64; 4],
     pub current_a: [f64; 4],
-    pub failure_flags: [u16; 4],
+    /// The ESC reports a failure (the link encodes it as ESC_FAILURE_GENERIC).
+    pub failed: [bool; 4],
     pub online: [bool; 4],
 }
