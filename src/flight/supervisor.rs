@@ -193,6 +193,17 @@ pub enum Event {
     Engaged(LawKind),
     Touchdown,
     Telemetry(Telemetry),
+    /// A rung of the stale-state ladder was reached (see `Supervisor::stale`).
+    Stale(StaleRung),
+}
+
+/// The stale-state ladder: fresh state, then hover thrust with zero torque, then a slow descent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
+pub enum StaleRung {
+    #[default]
+    Fresh,
+    Hover,
+    Descent,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -316,6 +327,7 @@ pub struct Supervisor {
     predictor: Predictor,
     /// The state the last step flew (measured, or coasted from one), before delay prediction.
     flown: Option<State>,
+    stale: StaleRung,
 }
 
 impl Supervisor {
@@ -348,8 +360,39 @@ impl Supervisor {
                 1000.0,
             ),
             flown: None,
+            stale: StaleRung::Fresh,
             cfg,
         }
+    }
+
+    /// Whether `stale_s` without fresh state is past `stale.report_after_s` (the ladder).
+    pub fn is_stale(&self, stale_s: f64) -> bool {
+        stale_s >= self.cfg.stale.report_after_s
+    }
+
+    /// The stale-state ladder's rung.
+    pub fn stale_rung(&self) -> StaleRung {
+        self.stale
+    }
+
+    /// Fresh state is back: leave the ladder. Whether it was on it.
+    pub fn fresh(&mut self) -> bool {
+        std::mem::take(&mut self.stale) != StaleRung::Fresh
+    }
+
+    /// One period on the stale-state ladder, `stale_s` (past `is_stale`) without fresh state:
+    /// the rungs reached now, then the command (`stale_command`).
+    pub fn stale(&mut self, stale_s: f64) -> (Command, Events) {
+        let mut ev = Events::default();
+        if self.stale == StaleRung::Fresh {
+            self.stale = StaleRung::Hover;
+            ev.push(Event::Stale(StaleRung::Hover));
+        }
+        if self.stale == StaleRung::Hover && stale_s >= self.cfg.stale.descend_after_s {
+            self.stale = StaleRung::Descent;
+            ev.push(Event::Stale(StaleRung::Descent));
+        }
+        (self.stale_command(stale_s), checked(ev))
     }
 
     pub fn mode(&self) -> Mode {

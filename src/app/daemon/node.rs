@@ -11,7 +11,7 @@ use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
 use crate::flight::rotors::Pair;
 use crate::flight::state::State;
-use crate::flight::supervisor::{Command, Event, Events, Mode, Supervisor, Termination};
+use crate::flight::supervisor::{Command, Event, Events, Mode, StaleRung, Supervisor, Termination};
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
     esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
@@ -147,7 +147,6 @@ pub struct Node {
     core_us: u64,
     /// Vehicle time of the newest accepted state.
     vehicle_us: u64,
-    stale: u8,
     odometry_seen: bool,
     attitude: Option<ATTITUDE_QUATERNION_DATA>,
     euler: Option<ATTITUDE_DATA>,
@@ -212,7 +211,6 @@ impl Node {
             stepped_at: None,
             core_us: 0,
             vehicle_us: 0,
-            stale: 0,
             odometry_seen: false,
             attitude: None,
             euler: None,
@@ -595,8 +593,7 @@ impl Node {
         self.core_us = core;
         self.vehicle_us = t;
         self.origin.get_or_insert(state.position);
-        if self.stale > 0 {
-            self.stale = 0;
+        if self.sup.fresh() {
             out.push(
                 Dest::Link(LinkName::Gcs),
                 status_text(MavSeverity::MAV_SEVERITY_NOTICE, "state back"),
@@ -798,6 +795,20 @@ impl Node {
                     let s = format!("spin up: {} engaged", l.name());
                     out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &s));
                 }
+                Event::Stale(rung) => {
+                    let s = match rung {
+                        StaleRung::Fresh => continue,
+                        StaleRung::Hover => {
+                            self.counters.st_stale += 1;
+                            "state stale: hover thrust"
+                        }
+                        StaleRung::Descent => "state stale: slow descent",
+                    };
+                    out.push(g, status_text(MavSeverity::MAV_SEVERITY_CRITICAL, s));
+                    if rung == StaleRung::Hover {
+                        self.heartbeat(out);
+                    }
+                }
                 Event::Touchdown => {
                     out.push(
                         g,
@@ -831,8 +842,7 @@ impl Node {
             return;
         }
         let stale_s = now.saturating_duration_since(accepted).as_secs_f64();
-        let s = self.cfg.supervisor.stale;
-        if stale_s < s.report_after_s {
+        if !self.sup.is_stale(stale_s) {
             if self.lockstep {
                 return; // the vehicle waits for us: there is no period to coast through
             }
@@ -854,29 +864,9 @@ impl Node {
             }
             return;
         }
-        if self.stale == 0 {
-            self.stale = 1;
-            self.counters.st_stale += 1;
-            out.push(
-                Dest::Link(LinkName::Gcs),
-                status_text(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    "state stale: hover thrust",
-                ),
-            );
-            self.heartbeat(out);
-        }
-        if self.stale == 1 && stale_s >= s.descend_after_s {
-            self.stale = 2;
-            out.push(
-                Dest::Link(LinkName::Gcs),
-                status_text(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    "state stale: slow descent",
-                ),
-            );
-        }
-        let cmd = self.sup.stale_command(stale_s);
+        let (cmd, ev) = self.sup.stale(stale_s);
+        // The rungs' texts (and the heartbeat) go out before the command, as they always have.
+        self.events(&ev, out);
         if cmd.send {
             let t = self.vehicle_us;
             self.actuate(t, &cmd, out);
@@ -886,7 +876,7 @@ impl Node {
     pub fn heartbeat(&mut self, out: &mut Outbox) {
         let mode = self.sup.mode();
         let status = match mode {
-            _ if self.stale > 0 => MavState::MAV_STATE_CRITICAL,
+            _ if self.sup.stale_rung() != StaleRung::Fresh => MavState::MAV_STATE_CRITICAL,
             Mode::Waiting | Mode::Landed => MavState::MAV_STATE_STANDBY,
             Mode::Nominal => MavState::MAV_STATE_ACTIVE,
             Mode::Emergency => MavState::MAV_STATE_EMERGENCY,
