@@ -7,6 +7,7 @@
 #[path = "common/flight.rs"]
 mod flight;
 
+use birotor::flight::motor::Motor;
 use birotor::flight::planner::{emergency_landing, Tail};
 use birotor::flight::plant::{MotorHealth, Plant};
 use birotor::flight::predictor::Predictor;
@@ -14,7 +15,7 @@ use birotor::flight::rotors::{invert_pair, invert_quad, Pair};
 use birotor::flight::state::State;
 use birotor::flight::supervisor::{Event, Mode, Termination};
 use birotor::flight::vehicle::Vehicle;
-use birotor::sim::vehicle::{SimVehicle, SitlScenario};
+use birotor::sim::vehicle::{Denied, SimVehicle, SitlScenario, VehicleEvents};
 use flight::{config, hover_start, EscNoise, Flight};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
@@ -97,9 +98,9 @@ fn the_inverses_give_the_asked_wrench_by_the_geometry() {
                 "{pair:?}: torque {t:?} for {tau}"
             );
             assert!(t[1 - axis].abs() < 1e-9, "{pair:?}: off-axis torque {t:?}");
-            for m in 0..4 {
+            for m in Motor::ALL {
                 if !pair.is_active(m) {
-                    assert_eq!(s.speeds[m], 0.0, "{pair:?}: motor {} must be off", m + 1);
+                    assert_eq!(s.speeds[m.index()], 0.0, "{pair:?}: motor {m} must be off");
                 }
             }
         }
@@ -271,24 +272,35 @@ fn sitl_vehicle() -> SimVehicle {
     SimVehicle::new(&s)
 }
 
+/// MAV_CMD_INJECT_FAILURE's parameters, decoded at the link and applied to the vehicle.
+fn inject(
+    v: &mut SimVehicle,
+    unit: f32,
+    kind: f32,
+    instance: f32,
+    mask: f32,
+) -> Result<VehicleEvents, Denied> {
+    birotor::link::convert::injection(unit, kind, instance, mask).map(|j| v.inject(j))
+}
+
 #[test]
 fn injection_by_instance_zero_bitmask_and_ok() {
     use MotorHealth::*;
     let nan = f32::NAN;
     // param3 = 0: every motor.
     let mut v = sitl_vehicle();
-    let ev = v.inject(101.0, 1.0, 0.0, nan).expect("instance 0");
+    let ev = inject(&mut v, 101.0, 1.0, 0.0, nan).expect("instance 0");
     assert_eq!(ev.iter().count(), 4);
     assert_eq!(v.plant().health(), &[Off; 4]);
     // param3 = NaN: the bitmask in param4 (0b0101 = motors 1 and 3), propeller lost.
     let mut v = sitl_vehicle();
-    v.inject(101.0, 4.0, nan, 5.0).expect("bitmask");
+    inject(&mut v, 101.0, 4.0, nan, 5.0).expect("bitmask");
     assert_eq!(v.plant().health(), &[PropLost, Ok, PropLost, Ok]);
     // FAILURE_TYPE_OK on motor 1 restores it alone.
-    v.inject(101.0, 0.0, 1.0, nan).expect("ok");
+    inject(&mut v, 101.0, 0.0, 1.0, nan).expect("ok");
     assert_eq!(v.plant().health(), &[Ok, Ok, PropLost, Ok]);
     // A single motor by number.
-    v.inject(101.0, 1.0, 4.0, nan).expect("motor 4");
+    inject(&mut v, 101.0, 1.0, 4.0, nan).expect("motor 4");
     assert_eq!(v.plant().health(), &[Ok, Ok, PropLost, Off]);
     // Denied, and nothing changes: masks outside 1–15 or fractional, motors outside 1–4,
     // unknown failure types and units.
@@ -306,7 +318,7 @@ fn injection_by_instance_zero_bitmask_and_ok() {
         (105.0, 4.0, 0.0, nan),
     ] {
         assert!(
-            v.inject(unit, kind, instance, mask).is_err(),
+            inject(&mut v, unit, kind, instance, mask).is_err(),
             "{unit} {kind} {instance} {mask} was accepted"
         );
         assert_eq!(v.plant().health(), &before);
@@ -481,7 +493,7 @@ fn the_same_noise_still_lets_failures_through_in_time() {
                 _ => None,
             });
             let d = detected.unwrap_or_else(|| panic!("seed {seed} motor {motor}: not detected"));
-            assert_eq!(d.motor as usize, motor, "seed {seed}");
+            assert_eq!(usize::from(d.motor.number()), motor, "seed {seed}");
             let latency = (d.time_us as f64 - f.fail_at_us.unwrap() as f64) / 1000.0;
             assert!(
                 latency <= bound_ms,

@@ -38,7 +38,7 @@ fn motor_off_in_hover_is_detected_and_landed() {
     assert!(f
         .events
         .iter()
-        .any(|e| matches!(e, Event::Failure { off: Some(4), .. })));
+        .any(|e| matches!(e, Event::Failure { off: Some(m), .. } if m.number() == 4)));
 }
 
 #[test]
@@ -64,6 +64,15 @@ fn the_pid_takes_over_once_the_spin_has_built_up() {
     f.run_until(5.1);
     assert_eq!(f.sup.flying_law(), Some(LawKind::Backstepping));
     assert!(f.plant.state().body_rates.z < 6.5);
+    // The failure event names the law that flies the spin-up as well as the configured one.
+    assert!(f.events.iter().any(|e| matches!(
+        e,
+        Event::Failure {
+            law: LawKind::Pid,
+            handover: Some(LawKind::Backstepping),
+            ..
+        }
+    )));
     f.run_until(60.0);
     assert!(f
         .events
@@ -136,7 +145,7 @@ fn an_explicit_start_flies_the_case_study() {
 /// motors execute one D periods old, and the delay-driven oscillation makes them differ by half.
 fn assert_lost(f: &Flight, what: &str) {
     let first = f.events.iter().find_map(|e| match e {
-        Event::Failure { detection, .. } => Some(detection.motor),
+        Event::Failure { detection, .. } => Some(detection.motor.number()),
         _ => None,
     });
     assert_eq!(first, Some(2), "{what}: {:?}", f.events);

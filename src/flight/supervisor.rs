@@ -5,10 +5,13 @@
 //! landing plan to touchdown (LANDED, motors off). A failure of a flying motor in birotor flight,
 //! or a tilt past the limit, terminates (all motors off).
 use super::detector::{Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, Telemetry};
-use super::law::{Law, LawKind, LawsConfig, Reference};
+use super::law::{Law, LawKind, LawsConfig};
+use super::motor::Motor;
 use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
 use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
+use super::queue::Queue;
+use super::reference::Reference;
 use super::rotors::{invert_pair, invert_quad, Pair};
 use super::state::State;
 use super::vehicle::Vehicle;
@@ -87,7 +90,7 @@ pub struct StaleConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExplicitStart {
-    pub failed_motor: u8,
+    pub failed_motor: Motor,
     pub legs: Vec<ExplicitLeg>,
 }
 
@@ -155,12 +158,6 @@ impl Validate for SupervisorConfig {
             self.stale.descent_thrust_fraction,
         )?;
         if let Some(s) = &self.start {
-            if Pair::surviving(s.failed_motor).is_none() {
-                return Err(KeyError::new(
-                    "start.failed_motor",
-                    "must be a motor number 1-4",
-                ));
-            }
             for (i, l) in s.legs.iter().enumerate() {
                 crate::config::finite(&format!("start.legs[{i}].to_m"), &l.to_m)?;
                 crate::config::positive_duration(
@@ -180,9 +177,12 @@ pub enum Event {
     /// A failure detected; `off` is the motor switched off with it (None if none was).
     Failure {
         detection: Detection,
-        off: Option<u8>,
+        off: Option<Motor>,
         pair: Option<Pair>,
+        /// The configured birotor law...
         law: LawKind,
+        /// ...and, if another flies until it engages, that one.
+        handover: Option<LawKind>,
     },
     /// The emergency landing plan: where it will touch down.
     Plan {
@@ -193,34 +193,45 @@ pub enum Event {
     Engaged(LawKind),
     Touchdown,
     Telemetry(Telemetry),
+    /// A rung of the stale-state ladder was reached (see `Supervisor::stale`).
+    Stale(StaleRung),
+}
+
+/// The stale-state ladder: fresh state, then hover thrust with zero torque, then a slow descent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
+pub enum StaleRung {
+    #[default]
+    Fresh,
+    Hover,
+    Descent,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Termination {
-    FlyingMotorFailed(u8),
+    FlyingMotorFailed(Motor),
     Tilt,
 }
 
-/// A small fixed queue of events, so that a step allocates nothing.
-#[derive(Debug, Clone, Default)]
-pub struct Events {
-    items: [Option<Event>; 6],
-    len: usize,
-}
+/// The events of one call, at most `MAX_EVENTS`; the capacity leaves room and a
+/// `debug_assert` on every public call catches a miscount in the tests.
+pub type Events = Queue<Event, 8>;
 
-impl Events {
-    fn push(&mut self, e: Event) {
-        if self.len < self.items.len() {
-            self.items[self.len] = Some(e);
-            self.len += 1;
-        }
-    }
-    pub fn iter(&self) -> impl Iterator<Item = &Event> {
-        self.items[..self.len].iter().flatten()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
+/// The most events one call can report. The detector reports at most one detection per call:
+/// its failure, with a termination and a mode change (3), then a telemetry change (4). A control
+/// step then adds at most: from WAITING, after a failure on the ground (1 + 1), the explicit
+/// start's plan and mode (4) and a tilt termination with its mode (6); from NOMINAL, after the
+/// failure and mode (2 + 1), the landing plan (4) and a tilt termination or a touchdown, each
+/// with its mode (6); the hand-over's `Engaged` excludes both of those.
+const MAX_EVENTS: usize = 6;
+
+fn checked(ev: Events) -> Events {
+    debug_assert!(
+        ev.len() <= MAX_EVENTS && ev.dropped() == 0,
+        "{} events ({} dropped): {ev:?}",
+        ev.len(),
+        ev.dropped()
+    );
+    ev
 }
 
 /// One answer to the vehicle.
@@ -233,56 +244,112 @@ pub struct Command {
     pub saturated: bool,
 }
 
+impl Command {
+    /// Every motor off, disarmed, and said so.
+    pub const OFF: Command = Command {
+        speeds: [0.0; 4],
+        armed: false,
+        send: true,
+        saturated: false,
+    };
+}
+
+/// What the supervisor needs of the vehicle and its controllers, besides its own section.
+#[derive(Debug, Clone)]
+pub struct FlightConfig {
+    pub vehicle: Vehicle,
+    pub laws: LawsConfig,
+    pub quad: QuadGains,
+    pub detector: DetectorConfig,
+    /// Control period (s).
+    pub period_s: f64,
+}
+
+/// The supervisor's state; each variant owns what it needs, so no combination is impossible.
+#[derive(Debug, Clone)]
+// One per supervisor, moved only on a transition and once per emergency step.
+#[allow(clippy::large_enum_variant)]
+enum Phase {
+    Waiting,
+    Nominal,
+    Emergency(Emergency),
+    Landed,
+    Terminated,
+}
+
+impl Phase {
+    fn mode(&self) -> Mode {
+        match self {
+            Phase::Waiting => Mode::Waiting,
+            Phase::Nominal => Mode::Nominal,
+            Phase::Emergency(_) => Mode::Emergency,
+            Phase::Landed => Mode::Landed,
+            Phase::Terminated => Mode::Terminated,
+        }
+    }
+}
+
+/// Birotor flight after a failure.
+#[derive(Debug, Clone)]
+struct Emergency {
+    pair: Pair,
+    /// The law flying now.
+    law: Law,
+    /// Whether `law` is still the backstepping hand-over law of a PID configuration.
+    handover: bool,
+    /// None until the next state: the plan is made from where the vehicle is then.
+    plan: Option<LandingPlan>,
+}
+
+#[derive(Debug, Clone)]
+struct LandingPlan {
+    t0_us: u64,
+    trajectory: Trajectory,
+    /// Lowest point so far and when it was reached, for touchdown.
+    progress: Option<(f64, u64)>,
+}
+
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     cfg: SupervisorConfig,
     vehicle: Vehicle,
     laws: LawsConfig,
     period_s: f64,
-    mode: Mode,
+    phase: Phase,
     detector: Detector,
     quad: QuadController,
     target: Option<QuadTarget>,
-    law: Option<Law>,
-    /// Whether `law` is still the backstepping hand-over law of a PID configuration.
-    handover: bool,
-    pair: Option<Pair>,
-    plan: Option<(u64, Trajectory)>,
     last: Command,
     last_time_us: Option<u64>,
-    progress: Option<(f64, u64)>,
     telemetry: Telemetry,
     detections: [Option<Detection>; 4],
     reference: Option<Vector3<f64>>,
     predictor: Predictor,
     /// The state the last step flew (measured, or coasted from one), before delay prediction.
     flown: Option<State>,
+    stale: StaleRung,
 }
 
 impl Supervisor {
-    pub fn new(
-        cfg: SupervisorConfig,
-        vehicle: &Vehicle,
-        laws: &LawsConfig,
-        quad: &QuadGains,
-        detector: &DetectorConfig,
-        period_s: f64,
-    ) -> Self {
+    pub fn new(cfg: SupervisorConfig, flight: &FlightConfig) -> Self {
+        let FlightConfig {
+            vehicle,
+            laws,
+            quad,
+            detector,
+            period_s,
+        } = flight;
+        let period_s = *period_s;
         Self {
             vehicle: vehicle.clone(),
             laws: laws.clone(),
             period_s,
-            mode: Mode::Waiting,
+            phase: Phase::Waiting,
             detector: Detector::new(detector, vehicle),
             quad: QuadController::new(quad, vehicle, period_s),
             target: None,
-            law: None,
-            handover: false,
-            pair: None,
-            plan: None,
             last: Command::default(),
             last_time_us: None,
-            progress: None,
             telemetry: Telemetry::Waiting,
             detections: [None; 4],
             reference: None,
@@ -293,19 +360,56 @@ impl Supervisor {
                 1000.0,
             ),
             flown: None,
+            stale: StaleRung::Fresh,
             cfg,
         }
     }
 
+    /// Whether `stale_s` without fresh state is past `stale.report_after_s` (the ladder).
+    pub fn is_stale(&self, stale_s: f64) -> bool {
+        stale_s >= self.cfg.stale.report_after_s
+    }
+
+    /// The stale-state ladder's rung.
+    pub fn stale_rung(&self) -> StaleRung {
+        self.stale
+    }
+
+    /// Fresh state is back: leave the ladder. Whether it was on it.
+    pub fn fresh(&mut self) -> bool {
+        std::mem::take(&mut self.stale) != StaleRung::Fresh
+    }
+
+    /// One period on the stale-state ladder, `stale_s` (past `is_stale`) without fresh state:
+    /// the rungs reached now, then the command (`stale_command`).
+    pub fn stale(&mut self, stale_s: f64) -> (Command, Events) {
+        let mut ev = Events::default();
+        if self.stale == StaleRung::Fresh {
+            self.stale = StaleRung::Hover;
+            ev.push(Event::Stale(StaleRung::Hover));
+        }
+        if self.stale == StaleRung::Hover && stale_s >= self.cfg.stale.descend_after_s {
+            self.stale = StaleRung::Descent;
+            ev.push(Event::Stale(StaleRung::Descent));
+        }
+        (self.stale_command(stale_s), checked(ev))
+    }
+
     pub fn mode(&self) -> Mode {
-        self.mode
+        self.phase.mode()
     }
     pub fn pair(&self) -> Option<Pair> {
-        self.pair
+        match &self.phase {
+            Phase::Emergency(e) => Some(e.pair),
+            _ => None,
+        }
     }
     /// The law flying now (the hand-over law until the configured one engages).
     pub fn flying_law(&self) -> Option<LawKind> {
-        self.law.as_ref().map(Law::kind)
+        match &self.phase {
+            Phase::Emergency(e) => Some(e.law.kind()),
+            _ => None,
+        }
     }
     pub fn telemetry(&self) -> Telemetry {
         self.telemetry
@@ -343,7 +447,7 @@ impl Supervisor {
         let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
         let d = self.detector.update(&cmd, s);
         self.after_detector(d, &mut ev);
-        ev
+        checked(ev)
     }
 
     /// ESC_INFO arrived.
@@ -352,7 +456,7 @@ impl Supervisor {
         let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
         let d = self.detector.update_flags(&cmd, f);
         self.after_detector(d, &mut ev);
-        ev
+        checked(ev)
     }
 
     fn after_detector(&mut self, d: Option<Detection>, ev: &mut Events) {
@@ -366,90 +470,83 @@ impl Supervisor {
         }
     }
 
-    fn set_mode(&mut self, m: Mode, ev: &mut Events) {
-        if m != self.mode {
-            self.mode = m;
+    /// Move to `next`, reporting a change of mode.
+    fn enter(&mut self, next: Phase, ev: &mut Events) {
+        let m = next.mode();
+        let changed = m != self.phase.mode();
+        self.phase = next;
+        if changed {
             ev.push(Event::Mode(m));
         }
     }
 
     fn on_failure(&mut self, d: Detection, ev: &mut Events) {
-        let idx = usize::from(d.motor.saturating_sub(1)).min(3);
+        let idx = d.motor.index();
         if self.detections[idx].is_some() {
             return;
         }
         self.detections[idx] = Some(d);
-        match self.mode {
-            Mode::Nominal => {
-                let Some(pair) = Pair::surviving(d.motor) else {
-                    return;
-                };
-                let off = Pair::opposite(d.motor);
-                ev.push(Event::Failure {
-                    detection: d,
-                    off: Some(off),
-                    pair: Some(pair),
-                    law: self.cfg.law,
-                });
-                self.pair = Some(pair);
-                self.handover =
-                    self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
-                let first = if self.handover {
+        match &self.phase {
+            Phase::Nominal => {
+                let pair = Pair::surviving(d.motor);
+                let handover = self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
+                let first = if handover {
                     LawKind::Backstepping
                 } else {
                     self.cfg.law
                 };
-                self.law = Some(Law::new(
-                    first,
-                    &self.laws,
-                    &self.vehicle,
+                ev.push(Event::Failure {
+                    detection: d,
+                    off: Some(d.motor.opposite()),
+                    pair: Some(pair),
+                    law: self.cfg.law,
+                    handover: handover.then_some(first),
+                });
+                let law = Law::new(first, &self.laws, &self.vehicle, pair, self.period_s);
+                let e = Emergency {
                     pair,
-                    self.period_s,
-                ));
-                // The plan is made at the next state, from where the vehicle is then.
-                self.plan = None;
-                self.set_mode(Mode::Emergency, ev);
+                    law,
+                    handover,
+                    plan: None,
+                };
+                self.enter(Phase::Emergency(e), ev);
             }
-            Mode::Emergency => {
-                let flying = self.pair.is_some_and(|p| p.is_active(idx));
+            Phase::Emergency(e) => {
+                let flying = e.pair.is_active(d.motor);
                 ev.push(Event::Failure {
                     detection: d,
                     off: None,
-                    pair: self.pair,
+                    pair: Some(e.pair),
                     law: self.cfg.law,
+                    handover: None,
                 });
                 if flying {
                     self.terminate(Termination::FlyingMotorFailed(d.motor), ev);
                 }
             }
-            Mode::Waiting | Mode::Landed | Mode::Terminated => {
+            Phase::Waiting | Phase::Landed | Phase::Terminated => {
                 // On the ground the motors stay off; just say so.
                 ev.push(Event::Failure {
                     detection: d,
                     off: None,
                     pair: None,
                     law: self.cfg.law,
+                    handover: None,
                 });
             }
         }
     }
 
     fn terminate(&mut self, why: Termination, ev: &mut Events) {
-        self.law = None;
-        self.last = Command {
-            speeds: [0.0; 4],
-            armed: false,
-            send: true,
-            saturated: false,
-        };
+        self.last = Command::OFF;
         ev.push(Event::Terminated(why));
-        self.set_mode(Mode::Terminated, ev);
+        self.enter(Phase::Terminated, ev);
     }
 
     /// One control step on an accepted state at vehicle time `time_us`.
     pub fn step(&mut self, time_us: u64, state: &State) -> (Command, Events) {
         let mut ev = Events::default();
-        if self.last_time_us.is_some_and(|t| time_us <= t) && self.mode != Mode::Waiting {
+        if self.last_time_us.is_some_and(|t| time_us <= t) && self.mode() != Mode::Waiting {
             // Not newer than the last step: a re-sent state in lockstep, or a late one whose
             // period was already flown on a prediction. Answer the same again; a late
             // measurement still becomes the base of the next prediction.
@@ -459,7 +556,7 @@ impl Supervisor {
             return (self.last, ev);
         }
         self.fly(time_us, state, Some(state), &mut ev);
-        (self.last, ev)
+        (self.last, checked(ev))
     }
 
     /// A control step without a measurement (the state for this period was lost): fly the
@@ -467,7 +564,7 @@ impl Supervisor {
     /// Safety checks and touchdown are judged only on measured states, so missing data is
     /// never taken for a tumble. None when there is nothing to fly on.
     pub fn coast(&mut self, time_us: u64) -> Option<(Command, Events)> {
-        if !matches!(self.mode, Mode::Nominal | Mode::Emergency) {
+        if !matches!(self.mode(), Mode::Nominal | Mode::Emergency) {
             return None;
         }
         let last = self.last_time_us.filter(|&t| time_us > t)?;
@@ -477,7 +574,7 @@ impl Supervisor {
         let state = self.predictor.propagate(&from, &cmd, dt);
         let mut ev = Events::default();
         self.fly(time_us, &state, None, &mut ev);
-        Some((self.last, ev))
+        Some((self.last, checked(ev)))
     }
 
     fn fly(&mut self, time_us: u64, state: &State, measured: Option<&State>, ev: &mut Events) {
@@ -491,23 +588,32 @@ impl Supervisor {
             self.telemetry = t;
             ev.push(Event::Telemetry(t));
         }
-        if self.mode == Mode::Waiting {
+        if matches!(self.phase, Phase::Waiting) {
             self.start(time_us, state, ev);
         }
         // The laws fly the state predicted for when this command acts; safety checks and
         // touchdown use the measured one.
         let predicted = self.predictor.predict(state);
         let state = &predicted;
-        let cmd = match self.mode {
-            Mode::Waiting => Command::default(),
-            Mode::Nominal => self.nominal(state),
-            Mode::Emergency => self.emergency(time_us, state, measured, ev),
-            Mode::Landed | Mode::Terminated => Command {
-                speeds: [0.0; 4],
-                armed: false,
-                send: true,
-                saturated: false,
-            },
+        let cmd = match std::mem::replace(&mut self.phase, Phase::Waiting) {
+            Phase::Waiting => Command::default(),
+            Phase::Nominal => {
+                self.phase = Phase::Nominal;
+                self.nominal(state)
+            }
+            Phase::Emergency(e) => {
+                // Taken out for the step; `emergency` does not look at `self.phase`.
+                let (next, cmd) = self.emergency(e, time_us, state, measured, ev);
+                if next.mode() != Mode::Emergency {
+                    ev.push(Event::Mode(next.mode()));
+                }
+                self.phase = next;
+                cmd
+            }
+            p @ (Phase::Landed | Phase::Terminated) => {
+                self.phase = p;
+                Command::OFF
+            }
         };
         self.predictor.record(&cmd.speeds);
         self.last = cmd;
@@ -520,37 +626,37 @@ impl Supervisor {
             position: target,
             yaw,
         });
-        if let Some(s) = self.cfg.start.clone() {
-            let pair = Pair::surviving(s.failed_motor).unwrap_or(Pair::Pitch13);
-            self.pair = Some(pair);
-            self.law = Some(Law::new(
-                self.cfg.law,
-                &self.laws,
-                &self.vehicle,
-                pair,
-                self.period_s,
-            ));
-            let legs: Vec<(f64, Boundary)> = s
-                .legs
-                .iter()
-                .map(|l| (l.duration_s, Boundary::rest(Vector3::from(l.to_m))))
-                .collect();
-            let traj = Trajectory::new(0.0, Boundary::rest(state.position), &legs, Tail::Hold);
-            ev.push(Event::Plan {
-                landing: traj.end().position,
-            });
-            self.plan = Some((time_us, traj));
-            let idx = usize::from(s.failed_motor - 1);
-            let d = Detection {
-                motor: s.failed_motor,
-                cause: Cause::Flag,
-                time_us,
-            };
-            self.detections[idx] = Some(d);
-            self.set_mode(Mode::Emergency, ev);
-        } else {
-            self.set_mode(Mode::Nominal, ev);
-        }
+        let Some(s) = self.cfg.start.clone() else {
+            self.enter(Phase::Nominal, ev);
+            return;
+        };
+        let pair = Pair::surviving(s.failed_motor);
+        let law = Law::new(self.cfg.law, &self.laws, &self.vehicle, pair, self.period_s);
+        let legs: Vec<(f64, Boundary)> = s
+            .legs
+            .iter()
+            .map(|l| (l.duration_s, Boundary::rest(Vector3::from(l.to_m))))
+            .collect();
+        let trajectory = Trajectory::new(0.0, Boundary::rest(state.position), &legs, Tail::Hold);
+        ev.push(Event::Plan {
+            landing: trajectory.end().position,
+        });
+        self.detections[s.failed_motor.index()] = Some(Detection {
+            motor: s.failed_motor,
+            cause: Cause::Flag,
+            time_us,
+        });
+        let e = Emergency {
+            pair,
+            law,
+            handover: false,
+            plan: Some(LandingPlan {
+                t0_us: time_us,
+                trajectory,
+                progress: None,
+            }),
+        };
+        self.enter(Phase::Emergency(e), ev);
     }
 
     fn nominal(&mut self, state: &State) -> Command {
@@ -568,20 +674,23 @@ impl Supervisor {
         }
     }
 
+    /// One step of birotor flight: the next phase (still `Emergency`, or `Landed`/`Terminated`)
+    /// and the command. Pushes every event but the change of mode.
     fn emergency(
         &mut self,
+        mut e: Emergency,
         time_us: u64,
         state: &State,
         measured: Option<&State>,
         ev: &mut Events,
-    ) -> Command {
+    ) -> (Phase, Command) {
         if measured.is_some_and(|m| m.tilt() > self.cfg.terminate_tilt_deg.to_radians()) {
-            self.terminate(Termination::Tilt, ev);
-            return self.last;
+            ev.push(Event::Terminated(Termination::Tilt));
+            return (Phase::Terminated, Command::OFF);
         }
-        if self.plan.is_none() {
+        let plan = e.plan.get_or_insert_with(|| {
             let drag = Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
-            let traj = emergency_landing(
+            let trajectory = emergency_landing(
                 0.0,
                 state.position,
                 state.velocity,
@@ -592,76 +701,53 @@ impl Supervisor {
             );
             ev.push(Event::Plan {
                 landing: Vector3::new(
-                    traj.end().position.x,
-                    traj.end().position.y,
+                    trajectory.end().position.x,
+                    trajectory.end().position.y,
                     self.cfg.ground_z_m,
                 ),
             });
-            self.plan = Some((time_us, traj));
-            self.progress = None;
-        }
-        let (t0, traj) = match &self.plan {
-            Some(p) => (p.0, &p.1),
-            None => return self.last,
-        };
+            LandingPlan {
+                t0_us: time_us,
+                trajectory,
+                progress: None,
+            }
+        });
         let lead = self.predictor.delay_periods() as f64 * self.period_s;
-        let t = time_us.saturating_sub(t0) as f64 * 1e-6 + lead;
+        let t = time_us.saturating_sub(plan.t0_us) as f64 * 1e-6 + lead;
+        let traj = &plan.trajectory;
         let r: Reference = traj.reference(t);
         let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
-        if descending && measured.is_some_and(|m| self.touched_down(time_us, m)) {
+        let td = &self.cfg.touchdown;
+        if descending && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
+        {
             ev.push(Event::Touchdown);
-            self.law = None;
-            self.set_mode(Mode::Landed, ev);
-            return Command {
-                speeds: [0.0; 4],
-                armed: false,
-                send: true,
-                saturated: false,
-            };
+            return (Phase::Landed, Command::OFF);
         }
-        if self.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
-            if let Some(pair) = self.pair {
-                self.handover = false;
-                let mut pid =
-                    Law::new(LawKind::Pid, &self.laws, &self.vehicle, pair, self.period_s);
-                // Bumpless: the PID's θd filter starts where the hand-over law's is.
-                if let Some((y, dy)) = self
-                    .law
-                    .as_mut()
-                    .and_then(|l| l.attitude_loop().filter().state())
-                {
-                    pid.attitude_loop().filter_mut().start_at(y, dy);
-                }
-                self.law = Some(pid);
-                ev.push(Event::Engaged(LawKind::Pid));
+        if e.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
+            e.handover = false;
+            let mut pid = Law::new(
+                LawKind::Pid,
+                &self.laws,
+                &self.vehicle,
+                e.pair,
+                self.period_s,
+            );
+            // Bumpless: the PID's θd filter starts where the hand-over law's is.
+            if let Some((y, dy)) = e.law.attitude_loop().filter().state() {
+                pid.attitude_loop().filter_mut().start_at(y, dy);
             }
+            e.law = pid;
+            ev.push(Event::Engaged(LawKind::Pid));
         }
-        let Some(law) = self.law.as_mut() else {
-            return self.last;
-        };
-        let out = law.step(state, &r);
+        let out = e.law.step(state, &r);
         self.reference = Some(r.position);
-        Command {
+        let cmd = Command {
             speeds: out.speeds,
             armed: true,
             send: true,
             saturated: out.saturated,
-        }
-    }
-
-    fn touched_down(&mut self, time_us: u64, state: &State) -> bool {
-        let z = state.position.z;
-        let td = &self.cfg.touchdown;
-        match self.progress {
-            Some((z0, _)) if z > z0 + td.progress_m => self.progress = Some((z, time_us)),
-            None => self.progress = Some((z, time_us)),
-            _ => {}
-        }
-        let since = self
-            .progress
-            .map(|(_, t)| time_us.saturating_sub(t) as f64 * 1e-6)
-            .unwrap_or(0.0);
-        since >= td.hold_s && state.velocity.z.abs() < td.max_vertical_speed_m_s
+        };
+        (Phase::Emergency(e), cmd)
     }
 
     /// What to send while no fresh state has come for `stale_s` of wall time: hover thrust with
@@ -674,8 +760,8 @@ impl Supervisor {
             1.0
         };
         let u = self.vehicle.weight_n() * fraction;
-        let cmd = match self.mode {
-            Mode::Nominal if self.cfg.nominal == NominalRole::Fly => {
+        let cmd = match &self.phase {
+            Phase::Nominal if self.cfg.nominal == NominalRole::Fly => {
                 let q = invert_quad(&self.vehicle, u, &Vector3::zeros());
                 Command {
                     speeds: q.speeds,
@@ -684,24 +770,40 @@ impl Supervisor {
                     saturated: q.saturated,
                 }
             }
-            Mode::Emergency => match self.pair {
-                Some(pair) => {
-                    let p = invert_pair(&self.vehicle, pair, u, 0.0);
-                    Command {
-                        speeds: p.speeds,
-                        armed: true,
-                        send: true,
-                        saturated: p.saturated,
-                    }
+            Phase::Emergency(e) => {
+                let p = invert_pair(&self.vehicle, e.pair, u, 0.0);
+                Command {
+                    speeds: p.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: p.saturated,
                 }
-                None => self.last,
-            },
-            _ => Command {
-                send: self.mode != Mode::Waiting && self.cfg.nominal == NominalRole::Fly,
+            }
+            p => Command {
+                send: !matches!(p, Phase::Waiting) && self.cfg.nominal == NominalRole::Fly,
                 ..self.last
             },
         };
         self.last = cmd;
         cmd
     }
+}
+
+/// Touchdown: slow, and no descent progress for `hold_s`.
+fn touched_down(
+    td: &TouchdownConfig,
+    progress: &mut Option<(f64, u64)>,
+    time_us: u64,
+    state: &State,
+) -> bool {
+    let z = state.position.z;
+    match *progress {
+        Some((z0, _)) if z > z0 + td.progress_m => *progress = Some((z, time_us)),
+        None => *progress = Some((z, time_us)),
+        _ => {}
+    }
+    let since = progress
+        .map(|(_, t)| time_us.saturating_sub(t) as f64 * 1e-6)
+        .unwrap_or(0.0);
+    since >= td.hold_s && state.velocity.z.abs() < td.max_vertical_speed_m_s
 }

@@ -2,8 +2,10 @@
 //! under a held command, scheduled and injected failures, the ESC model, touchdown. No I/O.
 use super::scenario::{Initial, Rates};
 use crate::config::{ConfigError, KeyError, Validate};
+use crate::flight::motor::Motor;
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::quad::{QuadController, QuadGains, QuadTarget};
+use crate::flight::queue::Queue;
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
 use crate::sim::estimate::Estimator;
@@ -27,8 +29,8 @@ pub struct SitlScenario {
     pub initial: Initial,
     /// Motors already failed (stopped) at t = 0.
     #[serde(default)]
-    pub failed_motors: Vec<u8>,
-    #[serde(default)]
+    pub failed_motors: Vec<Motor>,
+    #[serde(default, deserialize_with = "scheduled_failures")]
     pub failures: Vec<ScheduledFailure>,
     /// What the vehicle does on its own when the controller's commands stop.
     pub failsafe: Failsafe,
@@ -117,8 +119,35 @@ impl FailureKind {
 #[serde(deny_unknown_fields)]
 pub struct ScheduledFailure {
     pub t_s: f64,
-    pub motor: u8,
+    pub motor: Motor,
     pub kind: FailureKind,
+}
+
+/// `failures` as written, so that a bad motor number is reported with its index.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WrittenFailure {
+    t_s: f64,
+    motor: u8,
+    kind: FailureKind,
+}
+
+fn scheduled_failures<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Vec<ScheduledFailure>, D::Error> {
+    Vec::<WrittenFailure>::deserialize(d)?
+        .into_iter()
+        .enumerate()
+        .map(|(i, w)| {
+            let motor = Motor::new(w.motor)
+                .map_err(|e| serde::de::Error::custom(format!("`failures[{i}].motor` {e}")))?;
+            Ok(ScheduledFailure {
+                t_s: w.t_s,
+                motor,
+                kind: w.kind,
+            })
+        })
+        .collect()
 }
 
 impl Validate for SitlScenario {
@@ -128,17 +157,8 @@ impl Validate for SitlScenario {
         crate::config::frequency("telemetry.gcs_state_hz", self.telemetry.gcs_state_hz)?;
         crate::config::frequency("telemetry.gcs_esc_hz", self.telemetry.gcs_esc_hz)?;
         crate::config::frequency("telemetry.esc_info_hz", self.telemetry.esc_info_hz)?;
-        if self.failed_motors.iter().any(|m| !(1..=4).contains(m)) {
-            return Err(KeyError::new("failed_motors", "motors are numbered 1-4"));
-        }
         for (i, f) in self.failures.iter().enumerate() {
             crate::config::duration(&format!("failures[{i}].t_s"), f.t_s)?;
-            if !(1..=4).contains(&f.motor) {
-                return Err(KeyError::new(
-                    format!("failures[{i}].motor"),
-                    "motors are numbered 1-4",
-                ));
-            }
         }
         let f = &self.failsafe;
         crate::config::positive("failsafe.actuator_timeout_s", f.actuator_timeout_s)?;
@@ -169,7 +189,7 @@ impl SitlScenario {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum VehicleEvent {
     Failure {
-        motor: u8,
+        motor: Motor,
         kind: FailureKind,
         t_us: u64,
     },
@@ -189,27 +209,21 @@ pub enum Denied {
     Instance,
 }
 
-/// Up to 8 events per call, without allocating.
-#[derive(Debug, Clone, Default)]
-pub struct VehicleEvents {
-    items: [Option<VehicleEvent>; 8],
-    len: usize,
+/// A failure injection (MAV_CMD_INJECT_FAILURE, as `link::convert::injection` decodes it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Injection {
+    /// Cut (true) or restore (false) the state stream.
+    Signal { cut: bool },
+    /// Put every motor whose flag is set (by index) into `kind`.
+    Motors {
+        motors: [bool; 4],
+        kind: FailureKind,
+    },
 }
 
-impl VehicleEvents {
-    fn push(&mut self, e: VehicleEvent) {
-        if self.len < self.items.len() {
-            self.items[self.len] = Some(e);
-            self.len += 1;
-        }
-    }
-    pub fn iter(&self) -> impl Iterator<Item = &VehicleEvent> {
-        self.items[..self.len].iter().flatten()
-    }
-}
-
-pub const FAILURE_UNIT_SYSTEM_MOTOR: f32 = 101.0;
-pub const FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL: f32 = 105.0;
+/// Up to 8 events per call, without allocating. A scenario may schedule more failures at one
+/// instant than fit: they all take effect, and the shell logs `dropped()`.
+pub type VehicleEvents = Queue<VehicleEvent, 8>;
 
 pub struct SimVehicle {
     plant: Plant,
@@ -254,7 +268,7 @@ impl SimVehicle {
             }
         }
         for &m in &s.failed_motors {
-            plant.set_health(usize::from(m - 1), MotorHealth::Off);
+            plant.set_health(m.index(), MotorHealth::Off);
         }
         let mut schedule = s.failures.clone();
         schedule.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
@@ -401,8 +415,8 @@ impl SimVehicle {
         ev
     }
 
-    fn set(&mut self, motor: u8, kind: FailureKind, ev: &mut VehicleEvents) {
-        self.plant.set_health(usize::from(motor - 1), kind.health());
+    fn set(&mut self, motor: Motor, kind: FailureKind, ev: &mut VehicleEvents) {
+        self.plant.set_health(motor.index(), kind.health());
         self.flags_changed = true;
         ev.push(VehicleEvent::Failure {
             motor,
@@ -411,51 +425,20 @@ impl SimVehicle {
         });
     }
 
-    /// MAV_CMD_INJECT_FAILURE's parameters (SPEC §8). Instance 0 is every motor; NaN uses the
-    /// bitmask in param4.
-    pub fn inject(
-        &mut self,
-        unit: f32,
-        kind: f32,
-        instance: f32,
-        mask: f32,
-    ) -> Result<VehicleEvents, Denied> {
+    /// Apply an injected failure (SPEC §8).
+    pub fn inject(&mut self, injection: Injection) -> VehicleEvents {
         let mut ev = VehicleEvents::default();
-        if unit == FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL {
-            match kind {
-                1.0 => self.signal_cut = true,
-                0.0 => self.signal_cut = false,
-                _ => return Err(Denied::Type),
-            }
-            return Ok(ev);
-        }
-        if unit != FAILURE_UNIT_SYSTEM_MOTOR {
-            return Err(Denied::Unit);
-        }
-        let kind = match kind {
-            0.0 => FailureKind::Ok,
-            1.0 => FailureKind::Off,
-            4.0 => FailureKind::Prop,
-            _ => return Err(Denied::Type),
-        };
-        let motors: u8 = if instance.is_nan() {
-            if !(mask.is_finite() && (1.0..16.0).contains(&mask) && mask.fract() == 0.0) {
-                return Err(Denied::Instance);
-            }
-            mask as u8
-        } else if instance == 0.0 {
-            0b1111
-        } else if (1.0..=4.0).contains(&instance) && instance.fract() == 0.0 {
-            1 << (instance as u8 - 1)
-        } else {
-            return Err(Denied::Instance);
-        };
-        for m in 0..4u8 {
-            if motors & (1 << m) != 0 {
-                self.set(m + 1, kind, &mut ev);
+        match injection {
+            Injection::Signal { cut } => self.signal_cut = cut,
+            Injection::Motors { motors, kind } => {
+                for m in Motor::ALL {
+                    if motors[m.index()] {
+                        self.set(m, kind, &mut ev);
+                    }
+                }
             }
         }
-        Ok(ev)
+        ev
     }
 
     /// ESC telemetry now (with the realistic plant's noise).
@@ -466,12 +449,11 @@ impl SimVehicle {
     fn exact_esc(&self) -> EscReading {
         let h = self.plant.health();
         let v = self.plant.vehicle().esc.voltage_v;
-        let generic = crate::link::dialect::EscFailureFlags::ESC_FAILURE_GENERIC.bits();
         EscReading {
             speed_rad_s: *self.plant.rotor_speeds(),
             voltage_v: [v; 4],
             current_a: [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
-            failure_flags: [0, 1, 2, 3].map(|i| if h[i] == MotorHealth::Off { generic } else { 0 }),
+            failed: [0, 1, 2, 3].map(|i| h[i] == MotorHealth::Off),
             online: [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
         }
     }
@@ -483,6 +465,7 @@ pub struct EscReading {
     pub speed_rad_s: [f64; 4],
     pub voltage_v: [f64; 4],
     pub current_a: [f64; 4],
-    pub failure_flags: [u16; 4],
+    /// The ESC reports a failure (the link encodes it as ESC_FAILURE_GENERIC).
+    pub failed: [bool; 4],
     pub online: [bool; 4],
 }

@@ -8,8 +8,10 @@ use super::super::wire::Wire;
 use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
 use crate::flight::detector::{EscFlags, EscSample, Telemetry};
 use crate::flight::law::LawKind;
+use crate::flight::motor::Motor;
+use crate::flight::rotors::Pair;
 use crate::flight::state::State;
-use crate::flight::supervisor::{Command, Event, Events, Mode, Supervisor, Termination};
+use crate::flight::supervisor::{Command, Event, Events, Mode, StaleRung, Supervisor, Termination};
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
     esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
@@ -79,7 +81,7 @@ pub struct DaemonReport {
     pub mode: Mode,
     pub law: Option<LawKind>,
     /// First detection: motor and vehicle time.
-    pub detection: Option<(u8, u64)>,
+    pub detection: Option<(Motor, u64)>,
     pub landing: Option<Vector3<f64>>,
     pub steps: Vec<Step>,
     pub latencies_ns: Vec<u32>,
@@ -145,7 +147,6 @@ pub struct Node {
     core_us: u64,
     /// Vehicle time of the newest accepted state.
     vehicle_us: u64,
-    stale: u8,
     odometry_seen: bool,
     attitude: Option<ATTITUDE_QUATERNION_DATA>,
     euler: Option<ATTITUDE_DATA>,
@@ -158,6 +159,23 @@ pub struct Node {
 /// costs a few dozen lines, not megabytes.
 fn loud(n: u64) -> bool {
     n <= 3 || n.is_power_of_two()
+}
+
+/// The CRITICAL text for the failure that starts birotor flight, naming the law that flies:
+/// "motor 2 failed, 4 off: 1+3, backstepping->pid". ASCII, because ground stations (pymavlink
+/// too) read STATUSTEXT as ASCII; 50 bytes, and the longest fits.
+fn failure_text(
+    motor: Motor,
+    off: Motor,
+    pair: Pair,
+    law: LawKind,
+    handover: Option<LawKind>,
+) -> String {
+    let laws = match handover {
+        Some(h) => format!("{}->{}", h.name(), law.name()),
+        None => law.name().to_string(),
+    };
+    format!("motor {motor} failed, {off} off: {}, {laws}", pair.label())
 }
 
 /// Bit pattern of a state, to tell a lockstep re-send (same stamp, same content) from a new one.
@@ -193,7 +211,6 @@ impl Node {
             stepped_at: None,
             core_us: 0,
             vehicle_us: 0,
-            stale: 0,
             odometry_seen: false,
             attitude: None,
             euler: None,
@@ -576,8 +593,7 @@ impl Node {
         self.core_us = core;
         self.vehicle_us = t;
         self.origin.get_or_insert(state.position);
-        if self.stale > 0 {
-            self.stale = 0;
+        if self.sup.fresh() {
             out.push(
                 Dest::Link(LinkName::Gcs),
                 status_text(MavSeverity::MAV_SEVERITY_NOTICE, "state back"),
@@ -716,6 +732,10 @@ impl Node {
     }
 
     fn events(&mut self, ev: &Events, out: &mut Outbox) {
+        if ev.dropped() > 0 {
+            // The supervisor's capacity is proven enough (supervisor::MAX_EVENTS): a bug.
+            tracing::error!(dropped = ev.dropped(), "supervisor events lost");
+        }
         for e in ev.iter().copied() {
             let g = Dest::Link(LinkName::Gcs);
             let t = self.vehicle_us;
@@ -738,14 +758,10 @@ impl Node {
                     off,
                     pair,
                     law,
+                    handover,
                 } => {
                     let s = match (off, pair) {
-                        (Some(o), Some(p)) => format!(
-                            "motor {} failed, {o} off: birotor {}, {}",
-                            detection.motor,
-                            p.label(),
-                            law.name()
-                        ),
+                        (Some(o), Some(p)) => failure_text(detection.motor, o, p, law, handover),
                         _ => format!(
                             "motor {} failed ({})",
                             detection.motor,
@@ -778,6 +794,20 @@ impl Node {
                 Event::Engaged(l) => {
                     let s = format!("spin up: {} engaged", l.name());
                     out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &s));
+                }
+                Event::Stale(rung) => {
+                    let s = match rung {
+                        StaleRung::Fresh => continue,
+                        StaleRung::Hover => {
+                            self.counters.st_stale += 1;
+                            "state stale: hover thrust"
+                        }
+                        StaleRung::Descent => "state stale: slow descent",
+                    };
+                    out.push(g, status_text(MavSeverity::MAV_SEVERITY_CRITICAL, s));
+                    if rung == StaleRung::Hover {
+                        self.heartbeat(out);
+                    }
                 }
                 Event::Touchdown => {
                     out.push(
@@ -812,8 +842,7 @@ impl Node {
             return;
         }
         let stale_s = now.saturating_duration_since(accepted).as_secs_f64();
-        let s = self.cfg.supervisor.stale;
-        if stale_s < s.report_after_s {
+        if !self.sup.is_stale(stale_s) {
             if self.lockstep {
                 return; // the vehicle waits for us: there is no period to coast through
             }
@@ -835,29 +864,9 @@ impl Node {
             }
             return;
         }
-        if self.stale == 0 {
-            self.stale = 1;
-            self.counters.st_stale += 1;
-            out.push(
-                Dest::Link(LinkName::Gcs),
-                status_text(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    "state stale: hover thrust",
-                ),
-            );
-            self.heartbeat(out);
-        }
-        if self.stale == 1 && stale_s >= s.descend_after_s {
-            self.stale = 2;
-            out.push(
-                Dest::Link(LinkName::Gcs),
-                status_text(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    "state stale: slow descent",
-                ),
-            );
-        }
-        let cmd = self.sup.stale_command(stale_s);
+        let (cmd, ev) = self.sup.stale(stale_s);
+        // The rungs' texts (and the heartbeat) go out before the command, as they always have.
+        self.events(&ev, out);
         if cmd.send {
             let t = self.vehicle_us;
             self.actuate(t, &cmd, out);
@@ -867,7 +876,7 @@ impl Node {
     pub fn heartbeat(&mut self, out: &mut Outbox) {
         let mode = self.sup.mode();
         let status = match mode {
-            _ if self.stale > 0 => MavState::MAV_STATE_CRITICAL,
+            _ if self.sup.stale_rung() != StaleRung::Fresh => MavState::MAV_STATE_CRITICAL,
             Mode::Waiting | Mode::Landed => MavState::MAV_STATE_STANDBY,
             Mode::Nominal => MavState::MAV_STATE_ACTIVE,
             Mode::Emergency => MavState::MAV_STATE_EMERGENCY,
@@ -973,5 +982,35 @@ impl Node {
             }
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_failure_text_names_the_flying_laws_and_fits_a_statustext() {
+        let [m1, m2, _, m4] = Motor::ALL;
+        let t = failure_text(
+            m2,
+            m4,
+            Pair::Pitch13,
+            LawKind::Pid,
+            Some(LawKind::Backstepping),
+        );
+        assert_eq!(t, "motor 2 failed, 4 off: 1+3, backstepping->pid");
+        let t = failure_text(m1, m1.opposite(), Pair::Roll24, LawKind::Backstepping, None);
+        assert_eq!(t, "motor 1 failed, 3 off: 2+4, backstepping");
+        for m in Motor::ALL {
+            for (law, handover) in [
+                (LawKind::Pid, Some(LawKind::Backstepping)),
+                (LawKind::Pid, None),
+                (LawKind::Backstepping, None),
+            ] {
+                let t = failure_text(m, m.opposite(), Pair::surviving(m), law, handover);
+                assert!(t.len() <= 50, "{t:?} is {} bytes", t.len());
+            }
+        }
     }
 }
