@@ -268,3 +268,32 @@ fn signing_key_files() {
         );
     }
 }
+
+/// `birotor demo | head`: the reader has gone before the demo prints (its read end is closed at
+/// once); the demo still ends normally, without a panic on the closed pipe (it panicked with
+/// exit status 101 before `app::say!`).
+#[test]
+fn a_closed_stdout_is_not_a_crash() {
+    let out_dir = tempfile::tempdir().expect("tempdir");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_birotor"))
+        .args(["demo", "--out"])
+        .arg(out_dir.path())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    drop(child.stdout.take()); // the pipe's only read end
+    let status = child.wait().expect("wait");
+    let mut stderr = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        use std::io::Read;
+        let _ = e.read_to_string(&mut stderr);
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    assert!(
+        out_dir.path().join("summary.json").is_file(),
+        "the demo did not finish"
+    );
+}

@@ -1,5 +1,6 @@
 //! `birotor campaign` and `birotor campaign merge`: the shell around `sim::campaign` (threads,
 //! progress bar, files, shard selection from flags or a cluster's environment).
+use super::say;
 use crate::sim::campaign::replay::ReplayFile;
 use crate::sim::campaign::spec::Spec;
 use crate::sim::campaign::summary::{summarise, Summary};
@@ -221,15 +222,27 @@ pub fn write_out(
 }
 
 fn print_summary(s: &Summary, out: &Path) {
-    println!(
+    say!(
         "campaign {}: {} runs (shard {}/{}), seed {}, {:.1} s wall, {:.1} runs/s on {} jobs",
-        s.spec, s.runs, s.shard[0], s.shard[1], s.seed, s.wall_s, s.runs_per_s, s.jobs
+        s.spec,
+        s.runs,
+        s.shard[0],
+        s.shard[1],
+        s.seed,
+        s.wall_s,
+        s.runs_per_s,
+        s.jobs
     );
-    println!(
+    say!(
         "  landed {}  crashed {}  terminated {}  fly-aways {} (timeouts {})  flying {}",
-        s.landed, s.crashed, s.terminated, s.fly_aways, s.timeouts, s.flying
+        s.landed,
+        s.crashed,
+        s.terminated,
+        s.fly_aways,
+        s.timeouts,
+        s.flying
     );
-    println!(
+    say!(
         "  success {:.2} % (95 % Wilson {:.2}-{:.2} %)  missed {}  false alarms {}",
         100.0 * s.success_rate,
         100.0 * s.success_rate_ci95[0],
@@ -237,7 +250,7 @@ fn print_summary(s: &Summary, out: &Path) {
         s.missed_detections,
         s.false_alarms
     );
-    println!("wrote {}", out.display());
+    say!("wrote {}", out.display());
 }
 
 fn merge(m: MergeArgs) -> Result<()> {

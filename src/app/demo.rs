@@ -3,6 +3,7 @@
 //! motor, detect it, switch to birotor flight and land; then a summary, a tlog and the figures.
 use super::daemon::{self, DaemonOptions, DaemonReport};
 use super::daemon_config::DaemonConfig;
+use super::say;
 use super::sitl::{self, SitlOptions, SitlReport};
 use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
@@ -262,36 +263,39 @@ fn print_summary(s: &Summary, out: &Path) {
         Some(x) => format!("{x:.digits$} {unit}"),
         None => "n/a".to_string(),
     };
-    println!(
+    say!(
         "birotor demo: motor {} {}, law {}",
-        s.failed_motor, s.failure, s.law
+        s.failed_motor,
+        s.failure,
+        s.law
     );
-    println!("  final mode           {}", s.final_mode);
-    println!(
+    say!("  final mode           {}", s.final_mode);
+    say!(
         "  detection latency    {}",
         opt(s.detection_latency_ms, "ms (vehicle time)", 0)
     );
-    println!(
+    say!(
         "  altitude loss        {}",
         opt(s.altitude_loss_m, "m (in the 2 s after the failure)", 3)
     );
-    println!(
+    say!(
         "  landing error        {}",
         opt(s.landing_error_m, "m from the planned point", 3)
     );
-    println!(
+    say!(
         "  touchdown speed      {}",
         opt(s.touchdown_speed_m_s, "m/s", 2)
     );
-    println!(
+    say!(
         "  max tilt             {:.1}° (after the failure)",
         s.max_tilt_deg
     );
-    println!(
+    say!(
         "  flown                {:.1} s of vehicle time in {:.2} s of wall time",
-        s.vehicle_time_s, s.wall_time_s
+        s.vehicle_time_s,
+        s.wall_time_s
     );
-    println!(
+    say!(
         "  wrote {}/{{summary.json, daemon.tlog, sitl.tlog, errors.png, path3d.png, motors.png}}",
         out.display()
     );

@@ -1,4 +1,5 @@
 //! `birotor sim`: run a scenario offline with one or both laws and write the report.
+use super::say;
 use crate::flight::law::LawKind;
 use crate::sim::{report, run, scenario::Scenario};
 use clap::{Args, ValueEnum};
@@ -49,7 +50,7 @@ pub fn main(args: SimArgs) -> anyhow::Result<()> {
         .map(|k| run::run(&scenario, k))
         .collect();
     report::write_all(&args.out, &runs)?;
-    println!(
+    say!(
         "{} ({}), motors {} flying",
         scenario.name,
         scenario.description,
@@ -57,7 +58,7 @@ pub fn main(args: SimArgs) -> anyhow::Result<()> {
     );
     print!("{}", report::table(&runs));
     for r in runs.iter().filter(|r| r.summary.diverged) {
-        println!(
+        say!(
             "{} DIVERGED at t = {:.2} s (tilt above {}° or error above {} m)",
             r.law.name(),
             r.summary.duration_s,
@@ -65,7 +66,7 @@ pub fn main(args: SimArgs) -> anyhow::Result<()> {
             scenario.limits.max_position_error_m
         );
     }
-    println!("wrote {}", args.out.display());
+    say!("wrote {}", args.out.display());
     Ok(())
 }
 
@@ -81,7 +82,7 @@ fn replay(args: &SimArgs) -> anyhow::Result<()> {
         serde_json::to_string_pretty(&r)? + "\n",
     )?;
     let run = &f.campaign_run;
-    println!(
+    say!(
         "campaign {} run {}: motor {} {} at {:.2} s after the set point: {}",
         run.spec.name,
         run.inputs.index,
@@ -90,7 +91,7 @@ fn replay(args: &SimArgs) -> anyhow::Result<()> {
         run.inputs.failure_after_s,
         r.outcome.name()
     );
-    println!(
+    say!(
         "  {}",
         if same {
             "identical to the campaign's result"
@@ -98,7 +99,7 @@ fn replay(args: &SimArgs) -> anyhow::Result<()> {
             "DIFFERS from the campaign's result"
         }
     );
-    println!("wrote {}", args.out.display());
+    say!("wrote {}", args.out.display());
     if !same {
         anyhow::bail!("the replay differs from the recorded run");
     }

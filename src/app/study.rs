@@ -1,4 +1,5 @@
 //! `birotor stability` and `birotor envelope`: the studies behind the shipped default gains.
+use super::say;
 use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
 use crate::sim::scenario::Scenario;
@@ -28,7 +29,7 @@ pub fn stability_main(a: StabilityArgs) -> anyhow::Result<()> {
         s.failed_motor = motor;
         let spin = stability::steady_spin(&s);
         s.initial.body_rates_rad_s[2] = spin;
-        println!(
+        say!(
             "== motors {} flying, steady spin {spin:.2} rad/s",
             s.pair().label()
         );
@@ -51,7 +52,7 @@ pub fn stability_main(a: StabilityArgs) -> anyhow::Result<()> {
                     if r.summary.diverged { ", DIVERGED" } else { "" }
                 )
             };
-            println!(
+            say!(
                 "{:<13} |λ|max {:.5}  growth {:+.4} 1/s  mode {:.2} rad/s{hover}",
                 law.name(),
                 l.spectral_radius,
@@ -68,7 +69,7 @@ pub fn stability_main(a: StabilityArgs) -> anyhow::Result<()> {
                     format!("{w}:{:+.3}", l.growth_rate_per_s)
                 })
                 .collect();
-            println!(
+            say!(
                 "              growth rate by spin [rad/s:1/s]  {}",
                 sweep.join("  ")
             );
