@@ -124,19 +124,22 @@ pub async fn run(
     let mut mode = node.mode();
     tokio::pin!(stop);
     loop {
-        let t0 = Instant::now();
+        // When the datagram at hand arrived (receive-to-send latency starts there).
+        let mut t0 = Instant::now();
         tokio::select! {
             _ = &mut stop => break,
             r = vehicle.recv(&mut vbuf) => match r {
-                Ok((n, from)) => node.on_datagram(
-                    LinkName::Vehicle, from, &vbuf[..n], t0.into_std(), &mut wire, &mut out,
-                ),
+                Ok((n, from)) => {
+                    t0 = Instant::now();
+                    node.on_datagram(LinkName::Vehicle, from, &vbuf[..n], t0.into_std(), &mut wire, &mut out)
+                }
                 Err(e) => tracing::debug!("vehicle recv: {e}"),
             },
             r = gcs.recv(&mut gbuf) => match r {
-                Ok((n, from)) => node.on_datagram(
-                    LinkName::Gcs, from, &gbuf[..n], t0.into_std(), &mut wire, &mut out,
-                ),
+                Ok((n, from)) => {
+                    t0 = Instant::now();
+                    node.on_datagram(LinkName::Gcs, from, &gbuf[..n], t0.into_std(), &mut wire, &mut out)
+                }
                 Err(e) => tracing::debug!("gcs recv: {e}"),
             },
             _ = heartbeat.tick() => node.heartbeat(&mut out),
