@@ -20,29 +20,14 @@ use birotor::flight::motor::Motor;
 use birotor::link::convert::{esc_status_message, odometry_from_state};
 use birotor::link::{decode, DecodeCounters, Endpoint, Framer, MavMessage, UdpLink};
 use birotor::sim::vehicle::{FailureKind, ScheduledFailure, SimVehicle, SitlScenario};
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static COUNT: AtomicBool = AtomicBool::new(false);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNT.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
+#[path = "../tests/common/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: counting_alloc::Counting = counting_alloc::Counting;
 
 fn ep(s: &str) -> Endpoint {
     s.parse().expect("endpoint")
@@ -170,11 +155,9 @@ fn daemon_latency_and_allocations() {
             lockstep: true,
             ..Default::default()
         };
-        ALLOCS.store(0, Ordering::Relaxed);
-        COUNT.store(true, Ordering::Relaxed);
+        counting_alloc::start();
         rt.block_on(fly(scn.clone(), cfg.clone(), lockstep(dur), dopts));
-        COUNT.store(false, Ordering::Relaxed);
-        ALLOCS.load(Ordering::Relaxed)
+        counting_alloc::stop()
     };
     let (a30, a60) = (count(30.0), count(60.0));
     println!(

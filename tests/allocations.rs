@@ -9,29 +9,14 @@ use birotor::app::sitl::{self, SitlOptions};
 use birotor::flight::motor::Motor;
 use birotor::link::{Endpoint, UdpLink};
 use birotor::sim::vehicle::{FailureKind, ScheduledFailure, SitlScenario};
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static COUNT: AtomicBool = AtomicBool::new(false);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNT.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: counting_alloc::Counting = counting_alloc::Counting;
 
 fn ep(s: &str) -> Endpoint {
     s.parse().expect("endpoint")
@@ -91,11 +76,9 @@ async fn fly(duration_s: f64) -> &'static str {
 fn no_heap_allocation_per_control_tick() {
     let rt = birotor::app::runtime().expect("runtime");
     let count = |duration_s: f64| {
-        ALLOCS.store(0, Ordering::Relaxed);
-        COUNT.store(true, Ordering::Relaxed);
+        counting_alloc::start();
         let mode = rt.block_on(fly(duration_s));
-        COUNT.store(false, Ordering::Relaxed);
-        (ALLOCS.load(Ordering::Relaxed), mode)
+        (counting_alloc::stop(), mode)
     };
     // Within each mode, a longer flight allocates exactly as much as a shorter one: the extra
     // ticks allocate nothing. (A mode change may allocate once or twice: its STATUSTEXT.)
