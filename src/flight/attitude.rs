@@ -3,7 +3,7 @@
 //! propeller-speed inversion of the pair; with its gains and tilt limits.
 use super::affine;
 use super::filter::{Filter, FilterConfig};
-use super::rotors::{invert_pair, Pair};
+use super::rotors::{allocate_pair, invert_pair, CollectiveLimits, Pair};
 use super::state::{euler_rates, State};
 use super::vehicle::Vehicle;
 use crate::config::{non_negative, positive, KeyError, Validate};
@@ -33,10 +33,17 @@ pub struct TiltLimits {
     pub max_tilt_deg: f64,
     /// Smallest commanded upward specific force, as a fraction of g (keeps θd defined when μz → g).
     pub min_lift_fraction: f64,
+    /// The pair's collective limits with torque priority (issue 9); none: the chapter's plain
+    /// inversion, clamped per motor.
+    #[serde(default)]
+    pub collective: Option<CollectiveLimits>,
 }
 
 impl Validate for TiltLimits {
     fn validate(&self) -> Result<(), KeyError> {
+        if let Some(c) = &self.collective {
+            c.validate().map_err(|e| e.within("collective"))?;
+        }
         positive("max_tilt_deg", self.max_tilt_deg)?;
         if self.max_tilt_deg >= 90.0 {
             return Err(KeyError::new("max_tilt_deg", "must be below 90"));
@@ -76,6 +83,7 @@ pub struct AttitudeLoop {
     filter: Filter,
     max_tilt: f64,
     min_lift: f64,
+    collective: Option<CollectiveLimits>,
 }
 
 impl AttitudeLoop {
@@ -95,6 +103,7 @@ impl AttitudeLoop {
             filter: Filter::new(filter, period_s),
             max_tilt: limits.max_tilt_deg.to_radians(),
             min_lift: limits.min_lift_fraction * vehicle.gravity_m_s2,
+            collective: limits.collective,
         }
     }
 
@@ -144,7 +153,10 @@ impl AttitudeLoop {
             tau_psi,
         );
         let tau = (v - a) / b;
-        let inv = invert_pair(&self.vehicle, self.pair, u, tau);
+        let (inv, u, tau) = match &self.collective {
+            Some(c) => allocate_pair(&self.vehicle, self.pair, u, tau, c),
+            None => (invert_pair(&self.vehicle, self.pair, u, tau), u, tau),
+        };
         LawOutput {
             speeds: inv.speeds,
             thrust_n: u,

@@ -203,6 +203,16 @@ pub struct LandingLimits {
     pub descent_blend_s: f64,
     /// Shortest approach segment, however close the vehicle already is.
     pub min_duration_s: f64,
+    /// The vertical part of the stop brakes as if at this deceleration (it rises or sinks
+    /// v²/2a, not v·t/2 over the horizontal stop's whole duration t): a vehicle climbing when
+    /// the plan is made does not go on climbing for seconds. None: v·t/2.
+    #[serde(default)]
+    pub stop_vertical_accel_m_s2: Option<f64>,
+    /// Descend to the approach point at `max_vertical_speed_m_s` (blend in, cruise, blend out,
+    /// each blend `descent_blend_s` × 2) instead of one shortest segment, whose peak speed is
+    /// reached only for an instant: from 30 m that segment takes about twice as long.
+    #[serde(default)]
+    pub cruise: bool,
 }
 
 impl Validate for LandingLimits {
@@ -212,6 +222,9 @@ impl Validate for LandingLimits {
         positive("approach_height_m", self.approach_height_m)?;
         crate::config::speed("descent_speed_m_s", self.descent_speed_m_s)?;
         crate::config::positive_duration("descent_blend_s", self.descent_blend_s)?;
+        if let Some(a) = self.stop_vertical_accel_m_s2 {
+            positive("stop_vertical_accel_m_s2", a)?;
+        }
         crate::config::positive_duration("min_duration_s", self.min_duration_s)
     }
 }
@@ -242,12 +255,14 @@ pub fn emergency_landing(
         acceleration: Vector3::new(drag_accel.x, drag_accel.y, 0.0),
         ..Default::default()
     };
+    // A start already faster vertically than the limit (a vehicle still sinking from its
+    // recovery) bounds the plan by its own speed: no duration could meet the limit otherwise.
+    let max_vz = limits.max_vertical_speed_m_s.max(velocity.z.abs());
     let within = |seg: &Segment| {
         (0..=200).all(|k| {
             let b = seg.eval(seg.start_s + seg.duration_s * k as f64 / 200.0);
             let force = b.acceleration + drag_per_mass.component_mul(&b.velocity);
-            force.xy().norm() <= limits.max_horizontal_accel_m_s2
-                && b.velocity.z.abs() <= limits.max_vertical_speed_m_s
+            force.xy().norm() <= limits.max_horizontal_accel_m_s2 && b.velocity.z.abs() <= max_vz
         })
     };
     let stop_at = |t: f64| {
@@ -261,7 +276,12 @@ pub fn emergency_landing(
         Boundary::rest(Vector3::new(
             position.x + velocity.x * coast(drag_per_mass.x),
             position.y + velocity.y * coast(drag_per_mass.y),
-            position.z + velocity.z * t / 2.0,
+            position.z
+                + velocity.z
+                    * match limits.stop_vertical_accel_m_s2 {
+                        Some(a) => (t / 2.0).min(velocity.z.abs() / (2.0 * a)),
+                        None => t / 2.0,
+                    },
         ))
     };
     let t_stop = shortest(limits.min_duration_s, |t| {
@@ -273,7 +293,27 @@ pub fn emergency_landing(
     let t_down = shortest(limits.min_duration_s, |t| {
         within(&Segment::new(0.0, t, &stop, &approach))
     });
-    let mut legs = vec![(t_stop, stop), (t_down, approach)];
+    let drop = approach.position.z - stop.position.z;
+    let vc = limits.max_vertical_speed_m_s * drop.signum();
+    let tb = 2.0 * limits.descent_blend_s;
+    let mut legs = if limits.cruise && drop.abs() > vc.abs() * tb * 2.0 {
+        // Blends cover v·tb/2 each; the cruise the rest at the constant speed.
+        let at = |z: f64, v: f64| Boundary {
+            position: Vector3::new(stop.position.x, stop.position.y, z),
+            velocity: Vector3::new(0.0, 0.0, v),
+            ..Default::default()
+        };
+        let z1 = stop.position.z + vc * tb / 2.0;
+        let z2 = approach.position.z - vc * tb / 2.0;
+        vec![
+            (t_stop, stop),
+            (tb, at(z1, vc)),
+            ((z2 - z1) / vc, at(z2, vc)),
+            (tb, approach),
+        ]
+    } else {
+        vec![(t_stop, stop), (t_down, approach)]
+    };
     let tail = if descend {
         let v = Vector3::new(0.0, 0.0, limits.descent_speed_m_s);
         let tb = limits.descent_blend_s;
@@ -409,6 +449,8 @@ mod tests {
             descent_speed_m_s: 0.3,
             descent_blend_s: 1.0,
             min_duration_s: 2.0,
+            stop_vertical_accel_m_s2: None,
+            cruise: false,
         };
         let e = emergency_landing(
             3.0,

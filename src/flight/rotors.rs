@@ -121,6 +121,62 @@ pub fn invert_pair(v: &Vehicle, pair: Pair, u: f64, tau: f64) -> PairSpeeds {
     }
 }
 
+/// The collective a pair may fly, as fractions of the weight (issue 9): the floor keeps torque
+/// authority and some lift, the ceiling keeps the spin it drives, (ρc/ρu)·u / Fo_z, in the laws'
+/// stable range and the vehicle from climbing away when the law asks for more than it can use.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectiveLimits {
+    pub floor_fraction: f64,
+    pub ceiling_fraction: f64,
+}
+
+impl crate::config::Validate for CollectiveLimits {
+    fn validate(&self) -> Result<(), crate::config::KeyError> {
+        crate::config::non_negative("floor_fraction", self.floor_fraction)?;
+        crate::config::positive("ceiling_fraction", self.ceiling_fraction)?;
+        if self.ceiling_fraction <= self.floor_fraction {
+            return Err(crate::config::KeyError::new(
+                "ceiling_fraction",
+                "must be above floor_fraction",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The pair's allocation with priorities: the controllable torque first (up to what any
+/// admissible collective allows, |τ| ≤ l·min(T_max, ceiling)), then the collective, clipped into
+/// [floor, ceiling] and into what both motors can give beside that torque. Returns the speeds and
+/// the thrust and torque they give. Unclipped, it is exactly `invert_pair`.
+pub fn allocate_pair(
+    v: &Vehicle,
+    pair: Pair,
+    u: f64,
+    tau: f64,
+    limits: &CollectiveLimits,
+) -> (PairSpeeds, f64, f64) {
+    let l = v.arm_length_m;
+    let tmax = v.thrust_coefficient_n_s2 * v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s;
+    let w = v.weight_n();
+    let ceiling = (limits.ceiling_fraction * w).min(2.0 * tmax);
+    let floor = (limits.floor_fraction * w).min(ceiling);
+    let u_in = if u.is_finite() { u } else { w };
+    let tau_in = if tau.is_finite() { tau } else { 0.0 };
+    // Differential thrust d = |τ|/l needs u ≥ d and u ≤ 2·T_max − d.
+    let d_max = tmax.min(ceiling).min(2.0 * tmax - floor);
+    let d = (tau_in.abs() / l).min(d_max);
+    let tau_out = if d < tau_in.abs() / l {
+        tau_in.signum() * d * l
+    } else {
+        tau_in
+    };
+    let u_out = u_in.clamp(floor.max(d), ceiling.min(2.0 * tmax - d));
+    let mut p = invert_pair(v, pair, u_out, tau_out);
+    p.saturated |= u_out != u || tau_out != tau;
+    (p, u_out, tau_out)
+}
+
 /// Quadrotor mixer: rotor speeds for thrust and the three torques, clamped (used in nominal flight).
 pub fn invert_quad(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> PairSpeeds {
     let (ru, rc, l) = (

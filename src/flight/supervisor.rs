@@ -11,9 +11,11 @@ use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajector
 use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
 use super::queue::Queue;
+use super::recovery::{Recovery, RecoveryConfig};
 use super::reference::Reference;
-use super::rotors::{invert_pair, invert_quad, Pair};
-use super::state::State;
+use super::rotors::{invert_pair, invert_quad, CollectiveLimits, Pair};
+use super::safety::{Observation, Reason, Rung, SafetyConfig, SafetyMonitor};
+use super::state::{euler_rates, State};
 use super::vehicle::Vehicle;
 use crate::config::{positive, KeyError, Validate};
 use nalgebra::Vector3;
@@ -125,6 +127,12 @@ pub struct SupervisorConfig {
     pub delay_compensation_ms: f64,
     #[serde(default)]
     pub start: Option<ExplicitStart>,
+    /// From the failure state into the law's basin (issue 9); none: the law flies at once.
+    #[serde(default)]
+    pub recovery: Option<RecoveryConfig>,
+    /// The bounded-outcome monitor of birotor flight (issue 9); none: no monitor.
+    #[serde(default)]
+    pub safety: Option<SafetyConfig>,
 }
 
 impl Validate for SupervisorConfig {
@@ -157,6 +165,12 @@ impl Validate for SupervisorConfig {
             "stale.descent_thrust_fraction",
             self.stale.descent_thrust_fraction,
         )?;
+        if let Some(r) = &self.recovery {
+            r.validate().map_err(|e| e.within("recovery"))?;
+        }
+        if let Some(s) = &self.safety {
+            s.validate().map_err(|e| e.within("safety"))?;
+        }
         if let Some(s) = &self.start {
             for (i, l) in s.legs.iter().enumerate() {
                 crate::config::finite(&format!("start.legs[{i}].to_m"), &l.to_m)?;
@@ -191,6 +205,16 @@ pub enum Event {
     Terminated(Termination),
     /// The configured law took over from the hand-over law.
     Engaged(LawKind),
+    /// Recovery brought the vehicle into the law's basin; the law flies from here.
+    Recovered {
+        tilt_rad: f64,
+        spin_rad_s: f64,
+    },
+    /// The safety monitor stepped down its ladder.
+    Fallback {
+        rung: Rung,
+        reason: Reason,
+    },
     Touchdown,
     Telemetry(Telemetry),
     /// A rung of the stale-state ladder was reached (see `Supervisor::stale`).
@@ -210,19 +234,22 @@ pub enum StaleRung {
 pub enum Termination {
     FlyingMotorFailed(Motor),
     Tilt,
+    /// The safety monitor's last rung.
+    Safety(Reason),
 }
 
 /// The events of one call, at most `MAX_EVENTS`; the capacity leaves room and a
 /// `debug_assert` on every public call catches a miscount in the tests.
-pub type Events = Queue<Event, 8>;
+pub type Events = Queue<Event, 12>;
 
 /// The most events one call can report. The detector reports at most one detection per call:
 /// its failure, with a termination and a mode change (3), then a telemetry change (4). A control
 /// step then adds at most: from WAITING, after a failure on the ground (1 + 1), the explicit
 /// start's plan and mode (4) and a tilt termination with its mode (6); from NOMINAL, after the
 /// failure and mode (2 + 1), the landing plan (4) and a tilt termination or a touchdown, each
-/// with its mode (6); the hand-over's `Engaged` excludes both of those.
-const MAX_EVENTS: usize = 6;
+/// with its mode (6); the hand-over's `Engaged` excludes both of those. Recovery adds at most a
+/// `Recovered` and the monitor a `Fallback` (8); a re-plan's `Plan` replaces the first plan's.
+const MAX_EVENTS: usize = 8;
 
 fn checked(ev: Events) -> Events {
     debug_assert!(
@@ -293,12 +320,34 @@ impl Phase {
 #[derive(Debug, Clone)]
 struct Emergency {
     pair: Pair,
-    /// The law flying now.
-    law: Law,
-    /// Whether `law` is still the backstepping hand-over law of a PID configuration.
-    handover: bool,
-    /// None until the next state: the plan is made from where the vehicle is then.
-    plan: Option<LandingPlan>,
+    stage: Stage,
+    /// None until the first state after the failure (or without a configured monitor).
+    safety: Option<SafetyMonitor>,
+}
+
+/// Where birotor flight is: recovering into the law's basin, flying the law along the landing
+/// plan, or the monitor's attitude-only descent.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+enum Stage {
+    Recovering(Recovery),
+    Law {
+        /// The law flying now.
+        law: Law,
+        /// Whether `law` is still the backstepping hand-over law of a PID configuration.
+        handover: bool,
+        /// None until the next state: the plan is made from where the vehicle is then.
+        plan: Option<LandingPlan>,
+    },
+    /// Primary-axis flight along the landing plan (the recovery controller's own landing).
+    Primary {
+        recovery: Recovery,
+        plan: Option<LandingPlan>,
+    },
+    Descent {
+        recovery: Recovery,
+        progress: Option<(f64, u64)>,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -407,7 +456,10 @@ impl Supervisor {
     /// The law flying now (the hand-over law until the configured one engages).
     pub fn flying_law(&self) -> Option<LawKind> {
         match &self.phase {
-            Phase::Emergency(e) => Some(e.law.kind()),
+            Phase::Emergency(e) => match &e.stage {
+                Stage::Law { law, .. } => Some(law.kind()),
+                Stage::Recovering(_) | Stage::Primary { .. } | Stage::Descent { .. } => None,
+            },
             _ => None,
         }
     }
@@ -489,12 +541,7 @@ impl Supervisor {
         match &self.phase {
             Phase::Nominal => {
                 let pair = Pair::surviving(d.motor);
-                let handover = self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
-                let first = if handover {
-                    LawKind::Backstepping
-                } else {
-                    self.cfg.law
-                };
+                let (first, handover) = self.first_law();
                 ev.push(Event::Failure {
                     detection: d,
                     off: Some(d.motor.opposite()),
@@ -502,12 +549,24 @@ impl Supervisor {
                     law: self.cfg.law,
                     handover: handover.then_some(first),
                 });
-                let law = Law::new(first, &self.laws, &self.vehicle, pair, self.period_s);
+                let stage = match &self.cfg.recovery {
+                    Some(r) => Stage::Recovering(Recovery::new(
+                        r,
+                        &self.collective(),
+                        &self.vehicle,
+                        pair,
+                        self.period_s,
+                    )),
+                    None => Stage::Law {
+                        law: Law::new(first, &self.laws, &self.vehicle, pair, self.period_s),
+                        handover,
+                        plan: None,
+                    },
+                };
                 let e = Emergency {
                     pair,
-                    law,
-                    handover,
-                    plan: None,
+                    stage,
+                    safety: None,
                 };
                 self.enter(Phase::Emergency(e), ev);
             }
@@ -648,13 +707,16 @@ impl Supervisor {
         });
         let e = Emergency {
             pair,
-            law,
-            handover: false,
-            plan: Some(LandingPlan {
-                t0_us: time_us,
-                trajectory,
-                progress: None,
-            }),
+            stage: Stage::Law {
+                law,
+                handover: false,
+                plan: Some(LandingPlan {
+                    t0_us: time_us,
+                    trajectory,
+                    progress: None,
+                }),
+            },
+            safety: None,
         };
         self.enter(Phase::Emergency(e), ev);
     }
@@ -674,6 +736,25 @@ impl Supervisor {
         }
     }
 
+    /// The pair's collective limits (unbounded when the laws set none).
+    fn collective(&self) -> CollectiveLimits {
+        self.laws.limits.collective.unwrap_or(CollectiveLimits {
+            floor_fraction: 0.0,
+            ceiling_fraction: f64::INFINITY,
+        })
+    }
+
+    /// The law of a PID configuration starts as backstepping until the spin engages the PID.
+    fn first_law(&self) -> (LawKind, bool) {
+        let handover = self.cfg.law == LawKind::Pid && self.cfg.pid_engage_spin_rad_s > 0.0;
+        let first = if handover {
+            LawKind::Backstepping
+        } else {
+            self.cfg.law
+        };
+        (first, handover)
+    }
+
     /// One step of birotor flight: the next phase (still `Emergency`, or `Landed`/`Terminated`)
     /// and the command. Pushes every event but the change of mode.
     fn emergency(
@@ -688,66 +769,220 @@ impl Supervisor {
             ev.push(Event::Terminated(Termination::Tilt));
             return (Phase::Terminated, Command::OFF);
         }
-        let plan = e.plan.get_or_insert_with(|| {
-            let drag = Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
-            let trajectory = emergency_landing(
-                0.0,
-                state.position,
-                state.velocity,
-                self.cfg.ground_z_m,
-                drag,
-                &self.cfg.landing,
-                true,
-            );
-            ev.push(Event::Plan {
-                landing: Vector3::new(
-                    trajectory.end().position.x,
-                    trajectory.end().position.y,
-                    self.cfg.ground_z_m,
-                ),
-            });
-            LandingPlan {
-                t0_us: time_us,
-                trajectory,
-                progress: None,
+        if let (Some(cfg), Some(m)) = (&self.cfg.safety, measured) {
+            let g = self.vehicle.gravity_m_s2;
+            let monitor = e
+                .safety
+                .get_or_insert_with(|| SafetyMonitor::new(cfg, &m.position, g));
+            let obs = Observation {
+                position: m.position,
+                velocity: m.velocity,
+                spin: m.body_rates.z.abs(),
+                law_flying: matches!(e.stage, Stage::Law { .. } | Stage::Primary { .. }),
+                reference: self.reference,
+            };
+            if let Some((rung, reason)) = monitor.check(&obs, self.period_s) {
+                ev.push(Event::Fallback { rung, reason });
+                match rung {
+                    Rung::Plan => {}
+                    Rung::Cut => {
+                        ev.push(Event::Terminated(Termination::Safety(reason)));
+                        return (Phase::Terminated, Command::OFF);
+                    }
+                    Rung::Replan => match &mut e.stage {
+                        Stage::Law { plan, .. } | Stage::Primary { plan, .. } => *plan = None,
+                        Stage::Recovering(_) | Stage::Descent { .. } => {}
+                    },
+                    Rung::Descent => {
+                        let speed = monitor.config().descent_speed_m_s;
+                        let mut recovery = match (&e.stage, &self.cfg.recovery) {
+                            (Stage::Recovering(r), _) | (Stage::Primary { recovery: r, .. }, _) => {
+                                r.clone()
+                            }
+                            (_, Some(r)) => Recovery::new(
+                                r,
+                                &self.collective(),
+                                &self.vehicle,
+                                e.pair,
+                                self.period_s,
+                            ),
+                            (_, None) => {
+                                ev.push(Event::Terminated(Termination::Safety(reason)));
+                                return (Phase::Terminated, Command::OFF);
+                            }
+                        };
+                        recovery.set_descent_speed(speed);
+                        e.stage = Stage::Descent {
+                            recovery,
+                            progress: None,
+                        };
+                    }
+                }
             }
-        });
-        let lead = self.predictor.delay_periods() as f64 * self.period_s;
-        let t = time_us.saturating_sub(plan.t0_us) as f64 * 1e-6 + lead;
-        let traj = &plan.trajectory;
-        let r: Reference = traj.reference(t);
-        let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
-        let td = &self.cfg.touchdown;
-        if descending && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
-        {
-            ev.push(Event::Touchdown);
-            return (Phase::Landed, Command::OFF);
         }
-        if e.handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
-            e.handover = false;
-            let mut pid = Law::new(
-                LawKind::Pid,
-                &self.laws,
-                &self.vehicle,
-                e.pair,
-                self.period_s,
-            );
-            // Bumpless: the PID's θd filter starts where the hand-over law's is.
-            if let Some((y, dy)) = e.law.attitude_loop().filter().state() {
-                pid.attitude_loop().filter_mut().start_at(y, dy);
+        let cmd = match &mut e.stage {
+            Stage::Recovering(rec) => {
+                let out = rec.step(state);
+                self.reference = None;
+                if out.ready && rec.flies_landing() {
+                    ev.push(Event::Recovered {
+                        tilt_rad: state.tilt(),
+                        spin_rad_s: state.body_rates.z,
+                    });
+                    e.stage = Stage::Primary {
+                        recovery: rec.clone(),
+                        plan: None,
+                    };
+                } else if out.ready {
+                    let (first, handover) = self.first_law();
+                    let mut law = Law::new(first, &self.laws, &self.vehicle, e.pair, self.period_s);
+                    // Bumpless: the law's desired angle starts where the vehicle is.
+                    let axis = e.pair.axis();
+                    let euler = state.euler();
+                    let rates = euler_rates(&euler, &state.body_rates);
+                    law.attitude_loop()
+                        .filter_mut()
+                        .start_at(euler[axis], rates[axis]);
+                    ev.push(Event::Recovered {
+                        tilt_rad: state.tilt(),
+                        spin_rad_s: state.body_rates.z,
+                    });
+                    e.stage = Stage::Law {
+                        law,
+                        handover,
+                        plan: None,
+                    };
+                }
+                Command {
+                    speeds: out.speeds.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: out.speeds.saturated,
+                }
             }
-            e.law = pid;
-            ev.push(Event::Engaged(LawKind::Pid));
-        }
-        let out = e.law.step(state, &r);
-        self.reference = Some(r.position);
-        let cmd = Command {
-            speeds: out.speeds,
-            armed: true,
-            send: true,
-            saturated: out.saturated,
+            Stage::Descent { recovery, progress } => {
+                let out = recovery.step(state);
+                self.reference = None;
+                let td = &self.cfg.touchdown;
+                // Only near the ground: a descent stalled in the air is not a touchdown.
+                let near = |m: &State| {
+                    self.cfg.ground_z_m - m.position.z <= self.cfg.landing.approach_height_m
+                };
+                if measured.is_some_and(|m| near(m) && touched_down(td, progress, time_us, m)) {
+                    ev.push(Event::Touchdown);
+                    return (Phase::Landed, Command::OFF);
+                }
+                Command {
+                    speeds: out.speeds.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: out.speeds.saturated,
+                }
+            }
+            Stage::Primary { recovery, plan } => {
+                let r = match self.follow(plan, time_us, state, measured, ev) {
+                    Ok(r) => r,
+                    Err(landed) => return (landed, Command::OFF),
+                };
+                let out = recovery.track(state, &r);
+                self.reference = Some(r.position);
+                Command {
+                    speeds: out.speeds.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: out.speeds.saturated,
+                }
+            }
+            Stage::Law {
+                law,
+                handover,
+                plan,
+            } => {
+                let r = match self.follow(plan, time_us, state, measured, ev) {
+                    Ok(r) => r,
+                    Err(landed) => return (landed, Command::OFF),
+                };
+                if *handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
+                    *handover = false;
+                    let mut pid = Law::new(
+                        LawKind::Pid,
+                        &self.laws,
+                        &self.vehicle,
+                        e.pair,
+                        self.period_s,
+                    );
+                    // Bumpless: the PID's θd filter starts where the hand-over law's is.
+                    if let Some((y, dy)) = law.attitude_loop().filter().state() {
+                        pid.attitude_loop().filter_mut().start_at(y, dy);
+                    }
+                    *law = pid;
+                    ev.push(Event::Engaged(LawKind::Pid));
+                }
+                let out = law.step(state, &r);
+                self.reference = Some(r.position);
+                Command {
+                    speeds: out.speeds,
+                    armed: true,
+                    send: true,
+                    saturated: out.saturated,
+                }
+            }
         };
         (Phase::Emergency(e), cmd)
+    }
+
+    /// The landing plan's reference for this step (the plan made now if there is none yet), or
+    /// `Landed` once its final descent has touched down.
+    fn follow(
+        &mut self,
+        plan: &mut Option<LandingPlan>,
+        time_us: u64,
+        state: &State,
+        measured: Option<&State>,
+        ev: &mut Events,
+    ) -> Result<Reference, Phase> {
+        {
+            {
+                let plan = plan.get_or_insert_with(|| {
+                    let drag =
+                        Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
+                    let trajectory = emergency_landing(
+                        0.0,
+                        state.position,
+                        state.velocity,
+                        self.cfg.ground_z_m,
+                        drag,
+                        &self.cfg.landing,
+                        true,
+                    );
+                    ev.push(Event::Plan {
+                        landing: Vector3::new(
+                            trajectory.end().position.x,
+                            trajectory.end().position.y,
+                            self.cfg.ground_z_m,
+                        ),
+                    });
+                    LandingPlan {
+                        t0_us: time_us,
+                        trajectory,
+                        progress: None,
+                    }
+                });
+                let lead = self.predictor.delay_periods() as f64 * self.period_s;
+                let t = time_us.saturating_sub(plan.t0_us) as f64 * 1e-6 + lead;
+                let traj = &plan.trajectory;
+                let r: Reference = traj.reference(t);
+                let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
+                let td = &self.cfg.touchdown;
+                if descending
+                    && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
+                {
+                    ev.push(Event::Touchdown);
+                    return Err(Phase::Landed);
+                }
+                Ok(r)
+            }
+        }
     }
 
     /// What to send while no fresh state has come for `stale_s` of wall time: hover thrust with

@@ -66,6 +66,8 @@ pub struct Counters {
     pub cmd_other: u64,
     /// Frames of a type the daemon does not act on (heartbeats, ...).
     pub rx_other: u64,
+    /// Steps down the safety monitor's fallback ladder.
+    pub fallbacks: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -788,8 +790,25 @@ impl Node {
                             format!("TERMINATE: motor {m} failed in birotor")
                         }
                         Termination::Tilt => "TERMINATE: tilt limit".to_string(),
+                        Termination::Safety(r) => format!("TERMINATE: safety ({})", r.name()),
                     };
                     out.push(g, text(MavSeverity::MAV_SEVERITY_EMERGENCY, &s));
+                }
+                Event::Recovered {
+                    tilt_rad,
+                    spin_rad_s,
+                } => {
+                    let s = format!(
+                        "recovered: tilt {:.0} deg, spin {:.1} rad/s; law flies",
+                        tilt_rad.to_degrees(),
+                        spin_rad_s
+                    );
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &s));
+                }
+                Event::Fallback { rung, reason } => {
+                    self.counters.fallbacks += 1;
+                    let s = format!("safety: {} ({})", rung.name(), reason.name());
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
                 }
                 Event::Engaged(l) => {
                     let s = format!("spin up: {} engaged", l.name());
@@ -915,7 +934,7 @@ impl Node {
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
-    pub fn counter_list(&self) -> [(&'static str, u64); 34] {
+    pub fn counter_list(&self) -> [(&'static str, u64); 35] {
         let c = self.counters;
         let d = self.decode;
         let k = self.clock.counters();
@@ -955,6 +974,7 @@ impl Node {
             ("cmd_fence", c.cmd_fence),
             ("cmd_other", c.cmd_other),
             ("esc_nonfin", det.non_finite),
+            ("safety", c.fallbacks),
         ]
     }
 

@@ -47,7 +47,7 @@ impl Outcome {
 }
 
 /// What one run measured. Figures that do not exist for a run are None.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
     pub outcome: Outcome,
     /// No touchdown within the timeout after the failure (a fly-away too).
@@ -81,6 +81,14 @@ pub struct RunResult {
     /// Vehicle time flown.
     pub flight_s: f64,
     pub terminated_by_tilt: bool,
+    /// Why the flight was terminated: "tilt", "motor", or the safety monitor's reason; "" if not.
+    pub termination: String,
+    /// The lowest rung of the safety monitor's ladder reached: 0 the plan, 1 re-plan, 2 descent,
+    /// 3 motors off.
+    pub fallback_rung: u64,
+    /// Recovery handed over to the law: tilt then, and vehicle time from the detection.
+    pub handover_tilt_deg: Option<f64>,
+    pub handover_s: Option<f64>,
 }
 
 /// The simulated ESC telemetry of a spec (exact at the control rate on the ideal plant).
@@ -179,6 +187,9 @@ pub fn fly_traced(
     let mut plan: Option<Vector3<f64>> = None;
     let mut terminated = false;
     let mut terminated_by_tilt = false;
+    let mut termination = String::new();
+    let mut fallback_rung = 0u64;
+    let mut handover: Option<(f64, u64)> = None;
     let mut max_tilt = 0.0f64;
     let mut max_alt = f64::NEG_INFINITY;
     let mut max_dist = 0.0f64;
@@ -235,6 +246,17 @@ pub fn fly_traced(
                     Event::Terminated(why) => {
                         terminated = true;
                         terminated_by_tilt = matches!(why, Termination::Tilt);
+                        termination = match why {
+                            Termination::Tilt => "tilt".to_string(),
+                            Termination::FlyingMotorFailed(_) => "motor".to_string(),
+                            Termination::Safety(r) => r.name().to_string(),
+                        };
+                    }
+                    Event::Fallback { rung, .. } => {
+                        fallback_rung = fallback_rung.max(*rung as u64);
+                    }
+                    Event::Recovered { tilt_rad, .. } => {
+                        handover.get_or_insert((tilt_rad.to_degrees(), t_us));
                     }
                     _ => {}
                 }
@@ -345,5 +367,12 @@ pub fn fly_traced(
         },
         flight_s: t_us as f64 * 1e-6,
         terminated_by_tilt,
+        termination,
+        fallback_rung,
+        handover_tilt_deg: handover.map(|h| h.0),
+        handover_s: match (handover, detection_us) {
+            (Some((_, t)), Some(d)) => Some(t.saturating_sub(d) as f64 * 1e-6),
+            _ => None,
+        },
     }
 }

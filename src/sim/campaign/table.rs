@@ -119,6 +119,8 @@ fn example_result() -> RunResult {
     r.contact_miss_m = x;
     r.landing_error_m = x;
     r.touchdown_speed_m_s = x;
+    r.handover_tilt_deg = x;
+    r.handover_s = x;
     r
 }
 
@@ -145,6 +147,10 @@ fn none_result() -> RunResult {
         touchdown_speed_m_s: None,
         flight_s: 1.5,
         terminated_by_tilt: false,
+        termination: String::new(),
+        fallback_rung: 0,
+        handover_tilt_deg: None,
+        handover_s: None,
     }
 }
 

@@ -1,0 +1,482 @@
+//! Recovery: from the failure state (tilted, tumbling about the axis the pair cannot torque, barely
+//! spinning) into the chapter laws' basin (issue 9).
+//!
+//! The chapter's laws work in Euler angles and lean on the steady spin; right after a failure
+//! neither holds. Recovery controls the *reduced attitude* — where the world's "up" lies in the
+//! body, g = Rᵀ·(0, 0, −1), exact at any tilt — and the body rates with the one torque the pair
+//! has, by a linear-quadratic regulator of the spinning body (after Mueller & D'Andrea's
+//! primary-axis control), scheduled on the measured spin: with spin r the torque axis sweeps the
+//! horizontal plane and the gyroscopic coupling (Iz − I)·r turns a rate about the controllable
+//! axis into one about the other, which is what lets one torque arrest both. The collective holds
+//! the vertical speed near a slow descent (altitude is given up while the tilt is large, never
+//! gained), bounded so the spin it drives stays in the laws' range. The chapter's law takes over
+//! once tilt, rates and spin are inside its basin (`Handover`).
+use super::motor::Motor;
+use super::rotors::{allocate_pair, CollectiveLimits, Pair, PairSpeeds};
+use super::state::State;
+use super::vehicle::Vehicle;
+use crate::config::{in_range, non_negative, positive, positive_duration, KeyError, Validate};
+use nalgebra::{SMatrix, SVector, Vector3};
+use serde::{Deserialize, Serialize};
+
+type M5 = SMatrix<f64, 5, 5>;
+type V5 = SVector<f64, 5>;
+
+/// When the chapter's law takes over (measured: README "Recovery").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Handover {
+    /// Tilt of the thrust axis from the vertical.
+    pub max_tilt_deg: f64,
+    /// Norm of the body rates about x and y.
+    pub max_rate_rad_s: f64,
+    /// |spin| at least this (backstepping is stable from 3 rad/s).
+    pub min_spin_rad_s: f64,
+    /// All three held this long.
+    pub hold_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecoveryConfig {
+    /// LQR weights: on each component of the reduced-attitude error, on each body rate (x, y),
+    /// and on the torque command (N·m).
+    pub tilt_weight: f64,
+    pub rate_weight: f64,
+    pub torque_weight: f64,
+    /// The believed motor time constant (the torque lags the command by it).
+    pub motor_time_constant_s: f64,
+    /// Spins the gains are scheduled at: 0 to this, every `spin_step_rad_s`.
+    pub spin_max_rad_s: f64,
+    pub spin_step_rad_s: f64,
+    /// Vertical speed held while recovering (NED, positive down: a slow descent) and its gain.
+    pub descent_speed_m_s: f64,
+    pub vertical_gain_1_s: f64,
+    /// Integral gain on the vertical-speed error: the weight and thrust the model does not know
+    /// (±15 % mass, ±10 % thrust in the campaign) would otherwise leave a climb or a sink.
+    pub vertical_integral_1_s2: f64,
+    /// The thrust's vertical share is never taken as less than this (tilt beyond 60°: no attempt
+    /// to hold altitude).
+    pub min_cos_tilt: f64,
+    /// Collective at least this (× weight) until the spin reaches `handover.min_spin_rad_s`.
+    pub spin_up_fraction: f64,
+    pub handover: Handover,
+    /// Fly the landing plan with this controller too (primary-axis flight: the thrust axis is
+    /// steered in the world frame, so a steady tilt against wind is a steady state of the
+    /// spinning body), instead of handing over to the chapter's law. None: hand over.
+    #[serde(default)]
+    pub landing: Option<TrackingGains>,
+}
+
+/// The outer loop of primary-axis flight: acceleration from the plan's position and velocity
+/// errors, steered through the thrust axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingGains {
+    /// Horizontal and vertical position gains (1/s²) and velocity gains (1/s).
+    pub position_kp: [f64; 2],
+    pub velocity_kd: [f64; 2],
+    /// Horizontal integral gain (1/s³) against steady wind and mismatch, bounded to
+    /// `max_integral_m_s2`.
+    pub integral_ki: f64,
+    pub max_integral_m_s2: f64,
+    /// Largest commanded tilt of the thrust axis.
+    pub max_tilt_deg: f64,
+}
+
+impl Validate for RecoveryConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        positive("tilt_weight", self.tilt_weight)?;
+        non_negative("rate_weight", self.rate_weight)?;
+        positive("torque_weight", self.torque_weight)?;
+        positive_duration("motor_time_constant_s", self.motor_time_constant_s)?;
+        positive("spin_max_rad_s", self.spin_max_rad_s)?;
+        positive("spin_step_rad_s", self.spin_step_rad_s)?;
+        if self.spin_max_rad_s / self.spin_step_rad_s > 1000.0 {
+            return Err(KeyError::new(
+                "spin_step_rad_s",
+                "more than 1000 gain points",
+            ));
+        }
+        crate::config::finite("descent_speed_m_s", &[self.descent_speed_m_s])?;
+        positive("vertical_gain_1_s", self.vertical_gain_1_s)?;
+        non_negative("vertical_integral_1_s2", self.vertical_integral_1_s2)?;
+        in_range("min_cos_tilt", self.min_cos_tilt, 0.05, 1.0)?;
+        non_negative("spin_up_fraction", self.spin_up_fraction)?;
+        let h = &self.handover;
+        in_range("handover.max_tilt_deg", h.max_tilt_deg, 0.0, 89.0)?;
+        positive("handover.max_rate_rad_s", h.max_rate_rad_s)?;
+        non_negative("handover.min_spin_rad_s", h.min_spin_rad_s)?;
+        crate::config::duration("handover.hold_s", h.hold_s)?;
+        if let Some(t) = &self.landing {
+            crate::config::all_non_negative("landing.position_kp", &t.position_kp)?;
+            crate::config::all_non_negative("landing.velocity_kd", &t.velocity_kd)?;
+            non_negative("landing.integral_ki", t.integral_ki)?;
+            non_negative("landing.max_integral_m_s2", t.max_integral_m_s2)?;
+            in_range("landing.max_tilt_deg", t.max_tilt_deg, 0.0, 60.0)?;
+        }
+        Ok(())
+    }
+}
+
+/// What one recovery step computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecoveryOutput {
+    pub speeds: PairSpeeds,
+    pub thrust_n: f64,
+    pub torque_n_m: f64,
+    /// Inside the handover criteria long enough: the chapter's law may take over now.
+    pub ready: bool,
+}
+
+/// The scheduled regulator and its small state (the believed torque in effect).
+#[derive(Debug, Clone)]
+pub struct Recovery {
+    pair: Pair,
+    vehicle: Vehicle,
+    cfg: RecoveryConfig,
+    limits: CollectiveLimits,
+    period_s: f64,
+    /// Gains at spin k·step (signed along the pair's spin), for [gx, gy, ωx, ωy, τ].
+    gains: Vec<V5>,
+    torque: f64,
+    inside_s: f64,
+    /// Integral of the vertical-speed error (m/s² of command), bounded to ±0.3 g.
+    vertical_i: f64,
+    /// Integral of the horizontal position error in primary-axis flight (m/s² of command).
+    horizontal_i: Vector3<f64>,
+}
+
+impl Recovery {
+    pub fn new(
+        cfg: &RecoveryConfig,
+        limits: &CollectiveLimits,
+        vehicle: &Vehicle,
+        pair: Pair,
+        period_s: f64,
+    ) -> Self {
+        let n = (cfg.spin_max_rad_s / cfg.spin_step_rad_s).ceil() as usize + 1;
+        let gains = (0..n)
+            .map(|k| {
+                let r = pair.spin_sign() * k as f64 * cfg.spin_step_rad_s;
+                lqr_gain(cfg, vehicle, pair, r, period_s)
+            })
+            .collect();
+        Self {
+            pair,
+            vehicle: vehicle.clone(),
+            cfg: *cfg,
+            limits: *limits,
+            period_s,
+            gains,
+            torque: 0.0,
+            inside_s: 0.0,
+            vertical_i: 0.0,
+            horizontal_i: Vector3::zeros(),
+        }
+    }
+
+    pub fn pair(&self) -> Pair {
+        self.pair
+    }
+
+    /// Hold this vertical speed instead (NED, positive down): the safety monitor's descent.
+    pub fn set_descent_speed(&mut self, speed_m_s: f64) {
+        self.cfg.descent_speed_m_s = speed_m_s;
+    }
+
+    /// The gain at the measured spin (its component along the pair's own spin sense), linear
+    /// between the scheduled points.
+    fn gain(&self, spin: f64) -> V5 {
+        let s = (spin * self.pair.spin_sign()).max(0.0) / self.cfg.spin_step_rad_s;
+        let k = (s.floor() as usize).min(self.gains.len() - 1);
+        let f = (s - k as f64).clamp(0.0, 1.0);
+        match self.gains.get(k + 1) {
+            Some(next) => self.gains[k] * (1.0 - f) + next * f,
+            None => self.gains[k],
+        }
+    }
+
+    /// Whether this controller also flies the landing plan (`landing` gains set).
+    pub fn flies_landing(&self) -> bool {
+        self.cfg.landing.is_some()
+    }
+
+    /// Level the thrust axis and hold the slow descent.
+    pub fn step(&mut self, state: &State) -> RecoveryOutput {
+        let v = &self.vehicle;
+        let err = self.cfg.descent_speed_m_s - state.velocity.z;
+        let bound = 0.3 * v.gravity_m_s2;
+        self.vertical_i = (self.vertical_i + self.cfg.vertical_integral_1_s2 * err * self.period_s)
+            .clamp(-bound, bound);
+        let accel_down = self.cfg.vertical_gain_1_s * err + self.vertical_i;
+        // Vertical drag helps a descent and hinders a climb.
+        let drag = v.translational_drag_n_s_m[2] * state.velocity.z;
+        let r = state.attitude.to_rotation_matrix();
+        let up_b = r.transpose() * Vector3::new(0.0, 0.0, -1.0);
+        let cos_tilt = (-up_b.z).max(self.cfg.min_cos_tilt);
+        let u = (v.mass_kg * (v.gravity_m_s2 - accel_down) - drag) / cos_tilt;
+        self.steer(state, &Vector3::new(0.0, 0.0, -1.0), u)
+    }
+
+    /// Primary-axis flight along `reference`: the acceleration the plan needs, from the errors,
+    /// becomes a thrust vector; its direction is the axis to steer, its length the collective.
+    pub fn track(
+        &mut self,
+        state: &State,
+        reference: &super::reference::Reference,
+    ) -> RecoveryOutput {
+        let Some(t) = self.cfg.landing else {
+            return self.step(state);
+        };
+        let v = &self.vehicle;
+        let ep = reference.position - state.position;
+        let ev = reference.velocity - state.velocity;
+        let dt = self.period_s;
+        let mut a = reference.acceleration;
+        for i in 0..3 {
+            let (kp, kd) = if i < 2 {
+                (t.position_kp[0], t.velocity_kd[0])
+            } else {
+                (t.position_kp[1], t.velocity_kd[1])
+            };
+            a[i] += kp * ep[i] + kd * ev[i];
+        }
+        for i in 0..2 {
+            self.horizontal_i[i] = (self.horizontal_i[i] + t.integral_ki * ep[i] * dt)
+                .clamp(-t.max_integral_m_s2, t.max_integral_m_s2);
+            a[i] += self.horizontal_i[i];
+        }
+        // The vertical integral of recovery carries over (the same unknown weight), now on the
+        // position error like the horizontal one.
+        let bound = 0.3 * v.gravity_m_s2;
+        self.vertical_i = (self.vertical_i + t.integral_ki * ep.z * dt).clamp(-bound, bound);
+        a.z += self.vertical_i;
+        // Drag on the (ground) velocity is part of what the thrust must supply.
+        let drag = Vector3::from(v.translational_drag_n_s_m).component_mul(&state.velocity);
+        let mut thrust = (a - Vector3::new(0.0, 0.0, v.gravity_m_s2)) * v.mass_kg + drag;
+        // Keep lift, and the axis within the tilt limit.
+        let min_up = 0.3 * v.weight_n();
+        thrust.z = thrust.z.min(-min_up);
+        let h = thrust.xy().norm();
+        let max_h = -thrust.z * t.max_tilt_deg.to_radians().tan();
+        if h > max_h {
+            let k = max_h / h;
+            thrust.x *= k;
+            thrust.y *= k;
+        }
+        let u = thrust.norm();
+        let axis = thrust / u;
+        // The collective that gives the wanted vertical force with the axis where it is now.
+        let rm = state.attitude.to_rotation_matrix();
+        let body_axis = rm * Vector3::new(0.0, 0.0, -1.0);
+        let along = body_axis.dot(&axis).max(self.cfg.min_cos_tilt);
+        self.steer(state, &axis, u / along)
+    }
+
+    /// Regulate the body's thrust axis onto the world direction `axis` with collective `u`.
+    fn steer(&mut self, state: &State, axis: &Vector3<f64>, u: f64) -> RecoveryOutput {
+        let r = state.attitude.to_rotation_matrix();
+        // The wanted axis seen from the body: level flight is (0, 0, −1).
+        let d = r.transpose() * axis;
+        let w = &state.body_rates;
+        let x = V5::new(d.x, d.y, w.x, w.y, self.torque);
+        let tau_cmd = -self.gain(w.z).dot(&x);
+        let v = &self.vehicle;
+        // Below the laws' spin the collective is raised to spin up sooner (the yaw torque is
+        // (ρc/ρu)·u): the spin is what lets the pair's one torque reach the tumble.
+        let spinning = w.z * self.pair.spin_sign() >= self.cfg.handover.min_spin_rad_s;
+        let u = if spinning {
+            u
+        } else {
+            u.max(self.cfg.spin_up_fraction * v.weight_n())
+        };
+        let (speeds, u, tau) = allocate_pair(v, self.pair, u, tau_cmd, &self.limits);
+        // The torque in effect follows the command through the motors' lag.
+        let a = self.period_s / self.cfg.motor_time_constant_s;
+        self.torque += (tau - self.torque) * a.min(1.0);
+        let h = &self.cfg.handover;
+        let inside = (-d.z).clamp(-1.0, 1.0).acos() <= h.max_tilt_deg.to_radians()
+            && w.xy().norm() <= h.max_rate_rad_s
+            && w.z * self.pair.spin_sign() >= h.min_spin_rad_s;
+        self.inside_s = if inside {
+            self.inside_s + self.period_s
+        } else {
+            0.0
+        };
+        RecoveryOutput {
+            speeds,
+            thrust_n: u,
+            torque_n_m: tau,
+            ready: inside && self.inside_s >= h.hold_s - 1e-9,
+        }
+    }
+
+    /// The motors the recovery flies.
+    pub fn motors(&self) -> (Motor, Motor) {
+        self.pair.motors()
+    }
+}
+
+/// The discrete LQR gain of the spinning body linearised about level at spin `r`:
+/// state [gx, gy, ωx, ωy, τ] with ġx = ωy·(−gz) + r·gy, ġy = −ωx·(−gz) − r·gx (gz ≈ −1), Euler's
+/// equations with rotational drag, and the torque lagging its command by the motor time constant.
+fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V5 {
+    let [ix, iy, iz] = v.inertia_kg_m2;
+    let [dx, dy, _] = v.rotational_drag_n_m_s;
+    let tm = cfg.motor_time_constant_s;
+    let mut a = SMatrix::<f64, 6, 6>::zeros();
+    a[(0, 1)] = r;
+    a[(0, 3)] = 1.0;
+    a[(1, 0)] = -r;
+    a[(1, 2)] = -1.0;
+    a[(2, 2)] = -dx / ix;
+    a[(2, 3)] = (iy - iz) * r / ix;
+    a[(3, 2)] = (iz - ix) * r / iy;
+    a[(3, 3)] = -dy / iy;
+    match pair.axis() {
+        0 => a[(2, 4)] = 1.0 / ix,
+        _ => a[(3, 4)] = 1.0 / iy,
+    }
+    a[(4, 4)] = -1.0 / tm;
+    a[(4, 5)] = 1.0 / tm;
+    // exp([[A, B], [0, 0]]·dt) = [[Ad, Bd], [0, 1]].
+    let e = (a * dt).exp();
+    let ad: M5 = e.fixed_view::<5, 5>(0, 0).into_owned();
+    let bd: V5 = e.fixed_view::<5, 1>(0, 5).into_owned();
+    let q = M5::from_diagonal(&V5::new(
+        cfg.tilt_weight,
+        cfg.tilt_weight,
+        cfg.rate_weight,
+        cfg.rate_weight,
+        0.0,
+    ));
+    let rw = cfg.torque_weight;
+    // Discounted slightly so that at zero spin, where the tumble axis cannot be reached, the
+    // Riccati iteration still converges (the unreachable mode is marginal).
+    let gamma: f64 = 0.999;
+    let ad = ad * gamma.sqrt();
+    let bd = bd * gamma.sqrt();
+    let mut p = q;
+    let mut k = V5::zeros();
+    for _ in 0..20_000 {
+        let pb = p * bd;
+        let denom = rw + bd.dot(&pb);
+        k = (ad.transpose() * pb) / denom;
+        let next = q + ad.transpose() * p * ad - k * pb.transpose() * ad;
+        let next = (next + next.transpose()) * 0.5;
+        let change = (next - p).abs().max();
+        p = next;
+        if change < 1e-10 * p.abs().max().max(1.0) {
+            break;
+        }
+    }
+    k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::plant::Plant;
+    use nalgebra::UnitQuaternion;
+
+    fn vehicle() -> Vehicle {
+        crate::config::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/pelican.toml"
+        )))
+        .expect("pelican.toml")
+    }
+
+    fn cfg() -> RecoveryConfig {
+        RecoveryConfig {
+            tilt_weight: std::env::var("TW")
+                .map(|v| v.parse().unwrap())
+                .unwrap_or(100.0),
+            rate_weight: std::env::var("RW")
+                .map(|v| v.parse().unwrap())
+                .unwrap_or(1.0),
+            torque_weight: std::env::var("UW")
+                .map(|v| v.parse().unwrap())
+                .unwrap_or(4.0),
+            motor_time_constant_s: 0.03,
+            spin_max_rad_s: 16.0,
+            spin_step_rad_s: 0.5,
+            descent_speed_m_s: 0.5,
+            vertical_gain_1_s: 2.0,
+            vertical_integral_1_s2: 1.0,
+            min_cos_tilt: 0.5,
+            spin_up_fraction: std::env::var("SU")
+                .map(|v| v.parse().unwrap())
+                .unwrap_or(0.0),
+            handover: Handover {
+                max_tilt_deg: 15.0,
+                max_rate_rad_s: 1.0,
+                min_spin_rad_s: 3.0,
+                hold_s: 0.1,
+            },
+            landing: None,
+        }
+    }
+
+    fn limits() -> CollectiveLimits {
+        CollectiveLimits {
+            floor_fraction: 0.3,
+            ceiling_fraction: std::env::var("CEIL")
+                .map(|v| v.parse().unwrap())
+                .unwrap_or(1.5),
+        }
+    }
+
+    /// From a tumble about the axis the pair cannot torque (the state a detection 100 ms after
+    /// losing motor 2 leaves), level within a few seconds on the ideal plant, spinning in range.
+    #[test]
+    fn arrests_the_tumble_it_cannot_torque() {
+        let v = vehicle();
+        for (failed, rates) in [
+            (2u8, Vector3::new(-1.8, 0.0, 0.3)),
+            (4, Vector3::new(1.8, 0.0, -0.3)),
+            (1, Vector3::new(0.0, 1.8, 0.3)),
+            (3, Vector3::new(0.0, -1.8, -0.3)),
+        ] {
+            let failed = Motor::new(failed).expect("motor");
+            let pair = Pair::surviving(failed);
+            let start = State {
+                position: Vector3::new(0.0, 0.0, -20.0),
+                velocity: Vector3::zeros(),
+                attitude: UnitQuaternion::from_euler_angles(rates.x * 0.1, rates.y * 0.1, 0.0),
+                body_rates: rates,
+            };
+            let mut plant = Plant::new(v.clone(), start, true);
+            let mut rec = Recovery::new(&cfg(), &limits(), &v, pair, 0.01);
+            let mut max_tilt = 0.0f64;
+            let mut ready_at = None;
+            for k in 0..400 {
+                let out = rec.step(plant.state());
+                if out.ready && ready_at.is_none() {
+                    ready_at = Some(k);
+                }
+                for _ in 0..10 {
+                    plant.step(&out.speeds.speeds, 0.001);
+                }
+                max_tilt = max_tilt.max(plant.state().tilt());
+            }
+            let s = plant.state();
+            eprintln!("motor {failed}: ready {ready_at:?} max tilt {:.1} final tilt {:.2} spin {:.2} z {:.2}", max_tilt.to_degrees(), s.tilt().to_degrees(), s.body_rates.z, s.position.z);
+            assert!(ready_at.is_some(), "motor {failed}: never ready");
+            assert!(
+                s.tilt() < 10f64.to_radians(),
+                "motor {failed}: tilt {}",
+                s.tilt()
+            );
+            // Without recovery the tumble rate decays only through the rotational drag
+            // (1.15 /s): 1.8 rad/s would leave ≈ 1.56 rad ≈ 90° of tilt.
+            assert!(
+                max_tilt < 60f64.to_radians(),
+                "motor {failed}: max tilt {max_tilt}"
+            );
+            let spin = s.body_rates.z * pair.spin_sign();
+            assert!((3.0..12.0).contains(&spin), "motor {failed}: spin {spin}");
+        }
+    }
+}
