@@ -70,9 +70,10 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
                 // per 10 ms control period in vehicle time, so the figure is exact in lockstep.
                 let want = if failure == "off" { 40.0 } else { 110.0 };
                 assert_eq!(r.detection_ms, want, "{r:?}");
-                // README: "landing error 0.009–0.035 m" (figures rounded to the millimetre).
+                // README: "landing error 3–5 mm" after the recovery hands over to the chapter's
+                // law (figures rounded to the millimetre).
                 assert!(
-                    (0.0085..0.0355).contains(&r.landing_error_m),
+                    (0.0025..0.0055).contains(&r.landing_error_m),
                     "landing error: {r:?}"
                 );
                 // The touchdown bound every landing test uses.
@@ -107,18 +108,19 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
 }
 
 #[test]
-fn the_largest_wire_delays_of_the_readme() {
-    // README "Speed": the largest delay each way that still lands within 0.2 m over the wire
-    // (lockstep, compensated, 5 ms steps): PID 25 ms, backstepping 30 ms. So those land within
-    // 0.2 m and 5 ms more does not (`cargo bench --bench wire` finds the same by a sweep).
+fn the_wire_delays_of_the_readme() {
+    // README "Speed": with the recovery and the collective ceiling (issue 9), both chapter laws
+    // and the default primary-axis landing land within 0.2 m at 60 ms each way over the wire
+    // (lockstep, compensated); measured: 11 mm (PID), 20 mm (backstepping), 5 mm (default).
     let dir = tempfile::tempdir().unwrap();
-    for (law, largest) in [("pid", 25), ("backstepping", 30)] {
-        for (delay, lands) in [(largest, true), (largest + 5, false)] {
-            let d = delay.to_string();
-            let j = demo_summary(dir.path(), &["--law", law, "--delay-ms", &d]);
-            let ok = j["final_mode"] == "LANDED"
-                && j["landing_error_m"].as_f64().is_some_and(|e| e <= 0.2);
-            assert_eq!(ok, lands, "{law} at {delay} ms each way: {j}");
+    for law in [Some("pid"), Some("backstepping"), None] {
+        let mut args = vec!["--delay-ms", "60"];
+        if let Some(l) = law {
+            args.extend(["--law", l]);
         }
+        let j = demo_summary(dir.path(), &args);
+        let ok =
+            j["final_mode"] == "LANDED" && j["landing_error_m"].as_f64().is_some_and(|e| e <= 0.2);
+        assert!(ok, "{law:?} at 60 ms each way: {j}");
     }
 }

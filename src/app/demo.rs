@@ -34,7 +34,8 @@ pub struct DemoArgs {
     /// Also send telemetry to a ground station, e.g. udpout:127.0.0.1:14550.
     #[arg(long)]
     pub gcs: Option<Endpoint>,
-    /// The birotor law (default: the daemon configuration's).
+    /// Hand over to this chapter law after the recovery (default: the daemon configuration's,
+    /// whose recovery also flies the landing, primary-axis).
     #[arg(long)]
     pub law: Option<LawKind>,
     /// The motor that fails (1-4).
@@ -96,12 +97,20 @@ pub fn main(a: DemoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)> {
+async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static str)> {
     let mut cfg = DaemonConfig::load(&a.config, &[])?;
     if let Some(l) = a.law {
         cfg.supervisor.law = l;
+        // The chapter's law flies the landing: recovery hands over to it.
+        if let Some(r) = cfg.supervisor.recovery.as_mut() {
+            r.landing = None;
+        }
     }
-    let kind = cfg.supervisor.law;
+    // What flies the landing: the recovery's primary-axis flight, or the chapter's law.
+    let kind = match &cfg.supervisor.recovery {
+        Some(r) if r.landing.is_some() => "primary_axis",
+        _ => cfg.supervisor.law.name(),
+    };
     // The demo knows the delay it simulates: the daemon compensates the round trip.
     if cfg.supervisor.delay_compensation_ms == 0.0 {
         cfg.supervisor.delay_compensation_ms = 2.0 * a.delay_ms.max(0.0);
@@ -190,7 +199,13 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
     Ok((s?, d?, kind))
 }
 
-fn summarise(a: &DemoArgs, s: &SitlReport, d: &DaemonReport, kind: LawKind, wall: f64) -> Summary {
+fn summarise(
+    a: &DemoArgs,
+    s: &SitlReport,
+    d: &DaemonReport,
+    kind: &'static str,
+    wall: f64,
+) -> Summary {
     let fail_us = s.failures.iter().find_map(|e| match e {
         VehicleEvent::Failure { t_us, .. } => Some(*t_us),
         _ => None,
@@ -223,7 +238,7 @@ fn summarise(a: &DemoArgs, s: &SitlReport, d: &DaemonReport, kind: LawKind, wall
         _ => (None, None),
     };
     Summary {
-        law: kind.name(),
+        law: kind,
         failed_motor: a.motor,
         failure: match a.failure {
             Failure::Off => "motor off",
@@ -240,7 +255,7 @@ fn summarise(a: &DemoArgs, s: &SitlReport, d: &DaemonReport, kind: LawKind, wall
     }
 }
 
-fn figures(out: &Path, d: &DaemonReport, kind: LawKind) -> anyhow::Result<()> {
+fn figures(out: &Path, d: &DaemonReport, kind: &'static str) -> anyhow::Result<()> {
     let t: Vec<f64> = d.steps.iter().map(|s| s.t_us as f64 * 1e-6).collect();
     let position: Vec<[f64; 3]> = d.steps.iter().map(|s| s.position).collect();
     let desired: Vec<[f64; 3]> = d.steps.iter().map(|s| s.reference).collect();
@@ -248,7 +263,7 @@ fn figures(out: &Path, d: &DaemonReport, kind: LawKind) -> anyhow::Result<()> {
     draw_all(
         out,
         &[RunSeries {
-            label: kind.name(),
+            label: kind,
             t: &t,
             position: &position,
             desired: &desired,

@@ -257,9 +257,12 @@ mod tests {
         let mut m = SafetyMonitor::new(&cfg(), &Vector3::new(0.0, 0.0, -10.0), 9.81);
         let mut steps = vec![];
         for k in 0..250 {
-            // 0.3 m/s up, starting 2 m below the failure altitude: the ceiling is far.
-            let z = -8.0 - 0.003 * k as f64;
-            if let Some(s) = m.check(&obs(z, -0.3), 0.01) {
+            // 0.3 m/s up, starting 1.6 m below the failure altitude: the ceiling is far.
+            let z = -8.4 - 0.003 * k as f64;
+            // The plan holds 8 m: the vehicle rises from 0.4 m above it.
+            let mut o = obs(z, -0.3);
+            o.reference = Some(Vector3::new(0.0, 0.0, -8.0));
+            if let Some(s) = m.check(&o, 0.01) {
                 steps.push((k, s));
             }
         }
@@ -270,6 +273,16 @@ mod tests {
                 (199, (Rung::Descent, Reason::Rising))
             ]
         );
+    }
+
+    /// A climb the plan asks for (braking an upward start) is not rising.
+    #[test]
+    fn a_climb_along_the_plan_is_not_rising() {
+        let mut m = SafetyMonitor::new(&cfg(), &Vector3::new(0.0, 0.0, -10.0), 9.81);
+        for k in 0..300 {
+            let z = -8.0 - 0.003 * k as f64;
+            assert_eq!(m.check(&obs(z, -0.3), 0.01), None, "step {k}");
+        }
     }
 
     #[test]

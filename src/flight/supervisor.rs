@@ -941,48 +941,42 @@ impl Supervisor {
         measured: Option<&State>,
         ev: &mut Events,
     ) -> Result<Reference, Phase> {
-        {
-            {
-                let plan = plan.get_or_insert_with(|| {
-                    let drag =
-                        Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
-                    let trajectory = emergency_landing(
-                        0.0,
-                        state.position,
-                        state.velocity,
-                        self.cfg.ground_z_m,
-                        drag,
-                        &self.cfg.landing,
-                        true,
-                    );
-                    ev.push(Event::Plan {
-                        landing: Vector3::new(
-                            trajectory.end().position.x,
-                            trajectory.end().position.y,
-                            self.cfg.ground_z_m,
-                        ),
-                    });
-                    LandingPlan {
-                        t0_us: time_us,
-                        trajectory,
-                        progress: None,
-                    }
-                });
-                let lead = self.predictor.delay_periods() as f64 * self.period_s;
-                let t = time_us.saturating_sub(plan.t0_us) as f64 * 1e-6 + lead;
-                let traj = &plan.trajectory;
-                let r: Reference = traj.reference(t);
-                let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
-                let td = &self.cfg.touchdown;
-                if descending
-                    && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
-                {
-                    ev.push(Event::Touchdown);
-                    return Err(Phase::Landed);
-                }
-                Ok(r)
+        let plan = plan.get_or_insert_with(|| {
+            let drag = Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
+            let trajectory = emergency_landing(
+                0.0,
+                state.position,
+                state.velocity,
+                self.cfg.ground_z_m,
+                drag,
+                &self.cfg.landing,
+                true,
+            );
+            ev.push(Event::Plan {
+                landing: Vector3::new(
+                    trajectory.end().position.x,
+                    trajectory.end().position.y,
+                    self.cfg.ground_z_m,
+                ),
+            });
+            LandingPlan {
+                t0_us: time_us,
+                trajectory,
+                progress: None,
             }
+        });
+        let lead = self.predictor.delay_periods() as f64 * self.period_s;
+        let t = time_us.saturating_sub(plan.t0_us) as f64 * 1e-6 + lead;
+        let traj = &plan.trajectory;
+        let r: Reference = traj.reference(t);
+        let descending = matches!(traj.tail(), Tail::Ramp(_)) && t >= traj.end_s();
+        let td = &self.cfg.touchdown;
+        if descending && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
+        {
+            ev.push(Event::Touchdown);
+            return Err(Phase::Landed);
         }
+        Ok(r)
     }
 
     /// What to send while no fresh state has come for `stale_s` of wall time: hover thrust with
