@@ -71,7 +71,16 @@ impl LagStep {
         let a = if target > omega { self.rise } else { self.fall };
         let lagged = target + (omega - target) * a;
         let d = self.max_change;
-        (omega + (lagged - omega).clamp(-d, d)).clamp(0.0, omega_max)
+        let w = (omega + (lagged - omega).clamp(-d, d)).clamp(0.0, omega_max);
+        // A rotor spinning down toward 0 decays geometrically into the subnormals and sticks at
+        // the smallest one (5e-324 · a rounds back to it): every later step then costs a
+        // microcode assist. Below f64::MIN_POSITIVE (2.2e-308 rad/s) it is stopped: its thrust
+        // (∝ ω²) underflows to exactly 0 either way.
+        if w < f64::MIN_POSITIVE {
+            0.0
+        } else {
+            w
+        }
     }
 }
 
@@ -87,6 +96,8 @@ pub struct PlantCounters {
 pub struct Plant {
     vehicle: Vehicle,
     inertia: Vector3<f64>,
+    /// Translational drag over mass, per axis (the same quotients `deriv` used to form each call).
+    drag_per_mass: Vector3<f64>,
     state: State,
     health: [MotorHealth; 4],
     /// Rotor speeds of the last step, after clamping and failures.
@@ -119,10 +130,14 @@ struct Deriv {
 impl Plant {
     pub fn new(vehicle: Vehicle, state: State, ground: bool) -> Self {
         let inertia = Vector3::from(vehicle.inertia_kg_m2);
+        let fp = &vehicle.translational_drag_n_s_m;
+        let m = vehicle.mass_kg;
+        let drag_per_mass = Vector3::new(fp[0] / m, fp[1] / m, fp[2] / m);
         let on_ground = ground && state.position.z >= 0.0;
         Self {
             vehicle,
             inertia,
+            drag_per_mass,
             state,
             health: [MotorHealth::Ok; 4],
             speeds: [0.0; 4],
@@ -270,6 +285,8 @@ impl Plant {
             *s.attitude.quaternion(),
             s.body_rates,
         );
+        // Thrust over mass, formed once per step (bit-identical to forming it in each stage).
+        let u = u / self.vehicle.mass_kg;
         let k1 = self.deriv(&v0, &q0, &w0, u, tau);
         let h = 0.5 * dt;
         let k2 = self.deriv(
@@ -302,16 +319,16 @@ impl Plant {
         s.attitude = UnitQuaternion::new_normalize(q);
     }
 
+    /// The state derivative at one RK4 stage; `u_m` is the thrust over the mass.
+    #[inline(always)]
     fn deriv(
         &self,
         v: &Vector3<f64>,
         q: &Quaternion<f64>,
         w: &Vector3<f64>,
-        u: f64,
+        u_m: f64,
         tau: &Vector3<f64>,
     ) -> Deriv {
-        let veh = &self.vehicle;
-        let m = veh.mass_kg;
         let (qw, qx, qy, qz) = (q.w, q.i, q.j, q.k);
         let n2 = qw * qw + qx * qx + qy * qy + qz * qz;
         // Third column of R(q), exact for a non-unit q.
@@ -320,18 +337,18 @@ impl Plant {
             2.0 * (qy * qz - qw * qx),
             qw * qw - qx * qx - qy * qy + qz * qz,
         ) / n2;
-        let fp = &veh.translational_drag_n_s_m;
+        let fm = &self.drag_per_mass;
         // Drag acts on the velocity through the air (exactly v when there is no wind).
         let a = v - self.wind;
         let dv = Vector3::new(
-            -(u / m) * re3.x - fp[0] / m * a.x,
-            -(u / m) * re3.y - fp[1] / m * a.y,
-            veh.gravity_m_s2 - (u / m) * re3.z - fp[2] / m * a.z,
+            -u_m * re3.x - fm.x * a.x,
+            -u_m * re3.y - fm.y * a.y,
+            self.vehicle.gravity_m_s2 - u_m * re3.z - fm.z * a.z,
         );
         let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
         let i = &self.inertia;
         let iw = i.component_mul(w);
-        let fo = &veh.rotational_drag_n_m_s;
+        let fo = &self.vehicle.rotational_drag_n_m_s;
         let dw = Vector3::new(
             (tau.x - (w.y * iw.z - w.z * iw.y) - fo[0] * w.x) / i.x,
             (tau.y - (w.z * iw.x - w.x * iw.z) - fo[1] * w.y) / i.y,
