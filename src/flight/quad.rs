@@ -2,7 +2,7 @@
 //! reference, position PD to a desired acceleration, thrust and desired attitude (tilt limited),
 //! attitude PD on the quaternion error with gyroscopic compensation, and the quadrotor mixer.
 use super::reference::Reference;
-use super::rotors::invert_quad;
+use super::rotors::{invert_quad, max_squared_speed, QuadMix};
 use super::state::State;
 use super::vehicle::Vehicle;
 use crate::config::{all_non_negative, all_positive, non_negative, positive, KeyError, Validate};
@@ -297,12 +297,10 @@ impl QuadController {
     /// Scale the roll and pitch torques (together, keeping their direction) so that no motor
     /// leaves [0, ω_max] at this thrust: attitude before yaw, thrust kept. True if scaled.
     fn limit_tilt_torque(&self, u: f64, tau: &mut Vector3<f64>) -> bool {
-        let v = &self.vehicle;
-        let (ru, l) = (v.thrust_coefficient_n_s2, v.arm_length_m);
-        let wmax2 = v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s;
-        let a = u / (4.0 * ru);
-        let room = a.min(wmax2 - a).max(0.0);
-        let need = tau.x.abs().max(tau.y.abs()) / (2.0 * l * ru);
+        let mix = QuadMix::new(&self.vehicle, u, tau);
+        let a = mix.thrust;
+        let room = a.min(max_squared_speed(&self.vehicle) - a).max(0.0);
+        let need = mix.roll.abs().max(mix.pitch.abs());
         if need <= room {
             return false;
         }
@@ -316,19 +314,11 @@ impl QuadController {
     /// Yaw torques that keep every motor within [0, ω_max] for this thrust and roll/pitch torque
     /// (the mixer of `invert_quad`); (0, 0) when roll and pitch already saturate.
     fn yaw_torque_range(&self, u: f64, tau: &Vector3<f64>) -> (f64, f64) {
-        let v = &self.vehicle;
-        let (ru, rc, l) = (
-            v.thrust_coefficient_n_s2,
-            v.torque_coefficient_n_m_s2,
-            v.arm_length_m,
-        );
-        let wmax2 = v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s;
-        let a = u / (4.0 * ru);
-        let r = tau.x / (2.0 * l * ru);
-        let p = tau.y / (2.0 * l * ru);
-        // s_i = base_i + sign_i·y with y = τψ/(4ρc); motors 1 and 3 add yaw, 2 and 4 subtract.
+        let wmax2 = max_squared_speed(&self.vehicle);
+        let base = QuadMix::new(&self.vehicle, u, tau).squared_without_yaw();
+        // s_i = base_i + sign_i·y: the y that keep each s_i within [0, ω_max²].
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (base, sign) in [(a - p, 1.0), (a + r, -1.0), (a + p, 1.0), (a - r, -1.0)] {
+        for (base, sign) in base.into_iter().zip(QuadMix::YAW_SIGN) {
             let (y0, y1) = if sign > 0.0 {
                 (-base, wmax2 - base)
             } else {
@@ -341,7 +331,10 @@ impl QuadController {
             return (0.0, 0.0);
         }
         let shrink = 1.0 - ROUNDING_MARGIN;
-        (4.0 * rc * lo * shrink, 4.0 * rc * hi * shrink)
+        (
+            QuadMix::yaw_torque(&self.vehicle, lo) * shrink,
+            QuadMix::yaw_torque(&self.vehicle, hi) * shrink,
+        )
     }
 }
 

@@ -121,20 +121,64 @@ pub fn invert_pair(v: &Vehicle, pair: Pair, u: f64, tau: f64) -> PairSpeeds {
     }
 }
 
+/// The quadrotor mixer's terms for thrust `u` and torques `tau`: each motor's squared speed is
+/// `thrust` ± `roll` or `pitch` + `YAW_SIGN[i]`·`yaw` (SPEC §2, the rotor map inverted).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuadMix {
+    /// u / (4ρu): every motor's share of the thrust.
+    pub thrust: f64,
+    /// τφ / (2lρu), τθ / (2lρu), τψ / (4ρc).
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+}
+
+impl QuadMix {
+    /// How each motor's squared speed moves with `yaw`: motors 1 and 3 add, 2 and 4 subtract.
+    pub const YAW_SIGN: [f64; 4] = [1.0, -1.0, 1.0, -1.0];
+
+    pub fn new(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> Self {
+        let (ru, rc, l) = (
+            v.thrust_coefficient_n_s2,
+            v.torque_coefficient_n_m_s2,
+            v.arm_length_m,
+        );
+        // u = ru Σs; τφ = l ru (s2 − s4); τθ = l ru (s3 − s1); τψ = rc (s1 − s2 + s3 − s4).
+        Self {
+            thrust: u / (4.0 * ru),
+            roll: tau.x / (2.0 * l * ru),
+            pitch: tau.y / (2.0 * l * ru),
+            yaw: tau.z / (4.0 * rc),
+        }
+    }
+
+    /// The squared speeds without the yaw term.
+    pub fn squared_without_yaw(&self) -> [f64; 4] {
+        let (a, r, p) = (self.thrust, self.roll, self.pitch);
+        [a - p, a + r, a + p, a - r]
+    }
+
+    /// The squared speeds (unclamped).
+    pub fn squared(&self) -> [f64; 4] {
+        let (a, r, p, y) = (self.thrust, self.roll, self.pitch, self.yaw);
+        [a - p + y, a + r - y, a + p + y, a - r - y]
+    }
+
+    /// The yaw torque whose term is `y` (the inverse of `yaw`).
+    pub fn yaw_torque(v: &Vehicle, y: f64) -> f64 {
+        4.0 * v.torque_coefficient_n_m_s2 * y
+    }
+}
+
+/// Largest squared rotor speed.
+pub fn max_squared_speed(v: &Vehicle) -> f64 {
+    v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s
+}
+
 /// Quadrotor mixer: rotor speeds for thrust and the three torques, clamped (used in nominal flight).
 pub fn invert_quad(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> PairSpeeds {
-    let (ru, rc, l) = (
-        v.thrust_coefficient_n_s2,
-        v.torque_coefficient_n_m_s2,
-        v.arm_length_m,
-    );
-    // u = ru Σs; τφ = l ru (s2 − s4); τθ = l ru (s3 − s1); τψ = rc (s1 − s2 + s3 − s4).
-    let a = u / (4.0 * ru);
-    let r = tau.x / (2.0 * l * ru);
-    let p = tau.y / (2.0 * l * ru);
-    let y = tau.z / (4.0 * rc);
-    let s = [a - p + y, a + r - y, a + p + y, a - r - y];
-    let wmax2 = v.max_rotor_speed_rad_s * v.max_rotor_speed_rad_s;
+    let s = QuadMix::new(v, u, tau).squared();
+    let wmax2 = max_squared_speed(v);
     let mut speeds = [0.0; 4];
     let mut saturated = false;
     for i in 0..4 {
