@@ -12,10 +12,10 @@ use crate::link::dialect::{
 use crate::link::{
     DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
 };
+use crate::sim::delay::DelayLine;
 use crate::sim::vehicle::{Injection, SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
 use anyhow::Context;
 use clap::Args;
-use std::collections::VecDeque;
 use std::future::Future;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -140,11 +140,12 @@ struct Sitl {
     opts: SitlOptions,
     decode: DecodeCounters,
     /// Messages held back by the transport delay: (release, to the gcs?, message).
-    outbox: VecDeque<(Instant, bool, MavMessage)>,
-    /// Commands held back by the delay, real time: (release, speeds).
-    inbox: VecDeque<(Instant, [f64; 4])>,
-    /// Commands by the vehicle time of the state they answer, lockstep.
-    answers: VecDeque<(u64, [f64; 4])>,
+    outbox: DelayLine<Instant, (bool, MavMessage)>,
+    /// Commands held back by the delay, real time.
+    inbox: DelayLine<Instant, [f64; 4]>,
+    /// Commands in lockstep, released a round trip after the vehicle time of the state they
+    /// answer.
+    answers: DelayLine<u64, [f64; 4]>,
     held: [f64; 4],
     awaiting: Option<u64>,
     last_state_sent: Instant,
@@ -179,9 +180,9 @@ pub async fn run(
         opts,
         scn,
         decode: DecodeCounters::default(),
-        outbox: VecDeque::with_capacity(256),
-        inbox: VecDeque::with_capacity(64),
-        answers: VecDeque::with_capacity(64),
+        outbox: DelayLine::with_capacity(256),
+        inbox: DelayLine::with_capacity(64),
+        answers: DelayLine::with_capacity(64),
         held: [0.0; 4],
         awaiting: None,
         last_state_sent: Instant::now(),
@@ -209,11 +210,7 @@ pub async fn run(
         if s.done() {
             break;
         }
-        let release = s
-            .outbox
-            .front()
-            .map(|m| m.0)
-            .or(s.inbox.front().map(|m| m.0));
+        let release = s.outbox.next_release().or(s.inbox.next_release());
         tokio::select! {
             _ = &mut stop => break,
             r = s.link.recv(&mut buf) => match r {
@@ -320,7 +317,9 @@ impl Sitl {
                 if self.opts.lockstep {
                     if self.awaiting == Some(cmd.time_usec) {
                         self.awaiting = None;
-                        self.answers.push_back((cmd.time_usec, cmd.speeds));
+                        let lag_us = 2 * self.opts.delay.as_micros() as u64;
+                        self.answers
+                            .push(cmd.time_usec.saturating_add(lag_us), cmd.speeds);
                         let applied = self.lockstep_command();
                         self.advance(&applied).await;
                         self.send_state().await;
@@ -329,7 +328,7 @@ impl Sitl {
                     self.held = cmd.speeds;
                 } else {
                     self.inbox
-                        .push_back((Instant::now() + self.opts.delay, cmd.speeds));
+                        .push(Instant::now() + self.opts.delay, cmd.speeds);
                 }
             }
             MavMessage::COMMAND_LONG(c) if addressed(c) => self.command(c, from_gcs).await,
@@ -370,27 +369,22 @@ impl Sitl {
 
     /// The command to apply now in lockstep: the newest answer at least the round-trip delay old.
     fn lockstep_command(&mut self) -> [f64; 4] {
-        let lag_us = 2 * self.opts.delay.as_micros() as u64;
-        let now = self.veh.time_us();
-        while let Some(&(t, speeds)) = self.answers.front() {
-            if t + lag_us <= now || self.answers.len() == 1 && self.held == [0.0; 4] {
+        if let Some(speeds) = self.answers.latest_due(self.veh.time_us()) {
+            self.held = speeds;
+        }
+        // Nothing flown yet: the first answer acts at once rather than after a round trip of
+        // motors off.
+        if self.answers.len() == 1 && self.held == [0.0; 4] {
+            if let Some(speeds) = self.answers.pop_front() {
                 self.held = speeds;
-                self.answers.pop_front();
-            } else {
-                break;
             }
         }
         self.held
     }
 
     fn release_commands(&mut self) {
-        let now = Instant::now();
-        while let Some(&(t, speeds)) = self.inbox.front() {
-            if t > now {
-                break;
-            }
+        if let Some(speeds) = self.inbox.latest_due(Instant::now()) {
             self.held = speeds;
-            self.inbox.pop_front();
         }
     }
 
@@ -605,7 +599,7 @@ impl Sitl {
     async fn emit(&mut self, to_gcs: bool, msg: MavMessage) {
         if !self.opts.lockstep && !self.opts.delay.is_zero() {
             self.outbox
-                .push_back((Instant::now() + self.opts.delay, to_gcs, msg));
+                .push(Instant::now() + self.opts.delay, (to_gcs, msg));
             return;
         }
         self.send_now(to_gcs, &msg).await;
@@ -623,13 +617,8 @@ impl Sitl {
 
     async fn flush_outbox(&mut self) {
         let now = Instant::now();
-        while let Some((t, _, _)) = self.outbox.front() {
-            if *t > now {
-                break;
-            }
-            if let Some((_, to_gcs, msg)) = self.outbox.pop_front() {
-                self.send_now(to_gcs, &msg).await;
-            }
+        while let Some((to_gcs, msg)) = self.outbox.pop_due(now) {
+            self.send_now(to_gcs, &msg).await;
         }
         self.release_commands();
     }

@@ -1,5 +1,8 @@
 //! ESC telemetry as real ESCs give it: a sample rate, rpm and current noise, samples lost now and
 //! then. Reads the plant; what the ESC would report, never the truth inside the detector.
+//!
+//! `EscReading::of` is the one place ESC telemetry is synthesised from the plant: the campaign's
+//! `Escs`, the SITL's vehicle and the integration tests all start from it and add their noise.
 use super::rng::Rng;
 use crate::config::{non_negative, positive, KeyError, Validate};
 use crate::flight::detector::{EscFlags, EscSample};
@@ -48,6 +51,64 @@ impl Validate for EscModel {
     }
 }
 
+/// What the four ESCs report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EscReading {
+    pub speed_rad_s: [f64; 4],
+    pub voltage_v: [f64; 4],
+    pub current_a: [f64; 4],
+    /// The ESC reports a failure (the link encodes it as ESC_FAILURE_GENERIC).
+    pub failed: [bool; 4],
+    pub online: [bool; 4],
+}
+
+impl EscReading {
+    /// Exact telemetry of the plant now: its rotor speeds, the currents of its motor model, the
+    /// battery voltage; a stopped motor reports a failure and goes offline (SPEC §8).
+    pub fn of(plant: &Plant) -> Self {
+        let h = plant.health();
+        let v = plant.vehicle().esc.voltage_v;
+        Self {
+            speed_rad_s: *plant.rotor_speeds(),
+            voltage_v: [v; 4],
+            current_a: [0, 1, 2, 3].map(|i| plant.motor_current_a(i)),
+            failed: h.map(|h| h == MotorHealth::Off),
+            online: h.map(|h| h != MotorHealth::Off),
+        }
+    }
+
+    /// The speed and current sample (ESC_STATUS) the detector takes, stamped `time_us`.
+    pub fn sample(&self, time_us: u64) -> EscSample {
+        EscSample {
+            time_us,
+            speed_rad_s: self.speed_rad_s,
+            current_a: self.current_a,
+        }
+    }
+
+    /// The failure and online bits (ESC_INFO), stamped `time_us`.
+    pub fn flags(&self, time_us: u64) -> EscFlags {
+        EscFlags {
+            time_us,
+            failure_flags: self.failed.map(|f| if f { FAILURE_GENERIC } else { 0 }),
+            online: self.online,
+        }
+    }
+}
+
+impl EscModel {
+    /// Add the model's rpm and current noise (per motor: speed, then current), never below 0.
+    pub fn add_noise(&self, r: &mut EscReading, rng: &mut Rng) {
+        let (sn, cn) = (self.rpm_noise_rad_s, self.current_noise_a);
+        if sn > 0.0 || cn > 0.0 {
+            for i in 0..4 {
+                r.speed_rad_s[i] = (r.speed_rad_s[i] + sn * rng.normal()).max(0.0);
+                r.current_a[i] = (r.current_a[i] + cn * rng.normal()).max(0.0);
+            }
+        }
+    }
+}
+
 /// The four ESCs of one flight.
 #[derive(Debug, Clone)]
 pub struct Escs {
@@ -90,46 +151,23 @@ impl Escs {
 
     /// What the ESCs send at vehicle time `t_us` (call once per control period, in order).
     pub fn poll(&mut self, t_us: u64, plant: &Plant) -> (Option<EscSample>, Option<EscFlags>) {
-        let h = plant.health();
-        let flags = [0, 1, 2, 3].map(|i| {
-            if h[i] == MotorHealth::Off {
-                FAILURE_GENERIC
-            } else {
-                0
-            }
-        });
-        let online = [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off);
-        let changed = self.last_flags != Some((flags, online));
+        let mut r = EscReading::of(plant);
+        let f = r.flags(t_us);
+        let changed = self.last_flags != Some((f.failure_flags, f.online));
         let mut info = None;
         if changed || t_us >= self.next_info_us {
-            self.last_flags = Some((flags, online));
+            self.last_flags = Some((f.failure_flags, f.online));
             self.next_info_us = t_us + self.info_period_us;
             if !self.lost() {
-                info = Some(EscFlags {
-                    time_us: t_us,
-                    failure_flags: flags,
-                    online,
-                });
+                info = Some(f);
             }
         }
         let mut sample = None;
         if t_us >= self.next_us {
             self.next_us += self.period_us;
-            let (sn, cn) = (self.model.rpm_noise_rad_s, self.model.current_noise_a);
-            let mut speed = *plant.rotor_speeds();
-            let mut current = [0, 1, 2, 3].map(|i| plant.motor_current_a(i));
-            if sn > 0.0 || cn > 0.0 {
-                for i in 0..4 {
-                    speed[i] = (speed[i] + sn * self.rng.normal()).max(0.0);
-                    current[i] = (current[i] + cn * self.rng.normal()).max(0.0);
-                }
-            }
+            self.model.add_noise(&mut r, &mut self.rng);
             if !self.lost() {
-                sample = Some(EscSample {
-                    time_us: t_us,
-                    speed_rad_s: speed,
-                    current_a: current,
-                });
+                sample = Some(r.sample(t_us));
             }
         }
         (sample, info)

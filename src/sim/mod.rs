@@ -1,5 +1,6 @@
 //! The offline simulator: scenarios, runs over the plant, and their report.
 pub mod campaign;
+pub mod delay;
 pub mod envelope;
 pub mod envelope_grid;
 pub mod esc;

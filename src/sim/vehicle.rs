@@ -8,6 +8,7 @@ use crate::flight::quad::{QuadController, QuadGains, QuadTarget};
 use crate::flight::queue::Queue;
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
+use crate::sim::esc::{EscModel, EscReading};
 use crate::sim::estimate::Estimator;
 use crate::sim::plant_model::PlantModel;
 use crate::sim::rng::Rng;
@@ -247,7 +248,7 @@ pub struct SimVehicle {
     estimator: Option<Estimator>,
     measured: State,
     wind: Option<Wind>,
-    esc_noise: Option<(crate::sim::esc::EscModel, Rng)>,
+    esc_noise: Option<(EscModel, Rng)>,
     esc_reading: Option<EscReading>,
 }
 
@@ -391,13 +392,9 @@ impl SimVehicle {
         };
         self.esc_reading = None;
         if self.esc_noise.is_some() {
-            let mut r = self.exact_esc();
+            let mut r = EscReading::of(&self.plant);
             if let Some((m, rng)) = self.esc_noise.as_mut() {
-                for i in 0..4 {
-                    r.speed_rad_s[i] =
-                        (r.speed_rad_s[i] + m.rpm_noise_rad_s * rng.normal()).max(0.0);
-                    r.current_a[i] = (r.current_a[i] + m.current_noise_a * rng.normal()).max(0.0);
-                }
+                m.add_noise(&mut r, rng);
             }
             self.esc_reading = Some(r);
         }
@@ -443,29 +440,7 @@ impl SimVehicle {
 
     /// ESC telemetry now (with the realistic plant's noise).
     pub fn esc(&self) -> EscReading {
-        self.esc_reading.unwrap_or_else(|| self.exact_esc())
+        self.esc_reading
+            .unwrap_or_else(|| EscReading::of(&self.plant))
     }
-
-    fn exact_esc(&self) -> EscReading {
-        let h = self.plant.health();
-        let v = self.plant.vehicle().esc.voltage_v;
-        EscReading {
-            speed_rad_s: *self.plant.rotor_speeds(),
-            voltage_v: [v; 4],
-            current_a: [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
-            failed: [0, 1, 2, 3].map(|i| h[i] == MotorHealth::Off),
-            online: [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
-        }
-    }
-}
-
-/// What the four ESCs report.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EscReading {
-    pub speed_rad_s: [f64; 4],
-    pub voltage_v: [f64; 4],
-    pub current_a: [f64; 4],
-    /// The ESC reports a failure (the link encodes it as ESC_FAILURE_GENERIC).
-    pub failed: [bool; 4],
-    pub online: [bool; 4],
 }

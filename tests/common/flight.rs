@@ -8,8 +8,9 @@ use birotor::flight::detector::{EscFlags, EscSample};
 use birotor::flight::plant::{MotorHealth, Plant};
 use birotor::flight::state::State;
 use birotor::flight::supervisor::{Event, Supervisor};
+use birotor::sim::delay::DelayLine;
+use birotor::sim::esc::EscReading;
 use nalgebra::{UnitQuaternion, Vector3};
-use std::collections::VecDeque;
 use std::path::Path;
 
 /// A small deterministic generator (xorshift64*), so that every seed replays exactly.
@@ -86,7 +87,8 @@ pub struct Flight {
     /// Round-trip transport delay in control periods: the command answering state k acts from
     /// period k + delay.
     pub delay: usize,
-    pub in_flight: VecDeque<[f64; 4]>,
+    /// Commands on their way to the motors, released `delay` periods after they were sent.
+    pub in_flight: DelayLine<u64, [f64; 4]>,
     pub noise: Option<EscNoise>,
     /// Whether ESC_INFO (failure and online bits) is sent at all.
     pub flags: bool,
@@ -121,7 +123,7 @@ impl Flight {
             max_tilt_after_failure: 0.0,
             min_z_after_failure: f64::INFINITY,
             delay: 0,
-            in_flight: VecDeque::new(),
+            in_flight: DelayLine::default(),
             noise: None,
             flags: true,
             last_esc_us: 0,
@@ -129,12 +131,8 @@ impl Flight {
     }
 
     fn esc(&mut self) -> Option<(EscSample, EscFlags)> {
-        let h = *self.plant.health();
-        let mut s = EscSample {
-            time_us: self.t_us,
-            speed_rad_s: *self.plant.rotor_speeds(),
-            current_a: [0, 1, 2, 3].map(|i| self.plant.motor_current_a(i)),
-        };
+        let exact = EscReading::of(&self.plant);
+        let mut s = exact.sample(self.t_us);
         if let Some(n) = self.noise.as_mut() {
             if n.rng.uniform() < n.drop {
                 return None;
@@ -152,12 +150,7 @@ impl Flight {
             }
         }
         self.last_esc_us = s.time_us;
-        let f = EscFlags {
-            time_us: s.time_us,
-            failure_flags: [0, 1, 2, 3].map(|i| u16::from(h[i] == MotorHealth::Off)),
-            online: [0, 1, 2, 3].map(|i| h[i] != MotorHealth::Off),
-        };
-        Some((s, f))
+        Some((s, exact.flags(s.time_us)))
     }
 
     pub fn tick(&mut self) {
@@ -185,11 +178,13 @@ impl Flight {
             self.max_tilt_after_failure = self.max_tilt_after_failure.max(state.tilt());
             self.min_z_after_failure = self.min_z_after_failure.min(-state.position.z);
         }
-        self.in_flight.push_back(cmd.speeds);
-        let applied = if self.in_flight.len() > self.delay {
-            self.in_flight.pop_front().unwrap_or(cmd.speeds)
-        } else {
-            self.in_flight[0]
+        // Period k's command acts from period k + delay; before the first has arrived, the motors
+        // run the first command sent.
+        let period = self.t_us / 10_000;
+        self.in_flight.push(period + self.delay as u64, cmd.speeds);
+        let applied = match self.in_flight.latest_due(period) {
+            Some(c) => c,
+            None => self.in_flight.front().copied().unwrap_or(cmd.speeds),
         };
         for _ in 0..10 {
             self.plant.step(&applied, 1e-3);
