@@ -4,27 +4,37 @@ use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 #[derive(Debug, Clone)]
-pub struct Rng(ChaCha8Rng);
+pub struct Rng {
+    chacha: ChaCha8Rng,
+    /// The second normal of the last Box–Muller pair, not yet handed out.
+    spare: Option<f64>,
+}
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Self(ChaCha8Rng::seed_from_u64(seed))
+        Self {
+            chacha: ChaCha8Rng::seed_from_u64(seed),
+            spare: None,
+        }
     }
 
     /// Stream `stream` of `seed`: independent streams for, e.g., the runs of one campaign.
     pub fn stream(seed: u64, stream: u64) -> Self {
         let mut r = ChaCha8Rng::seed_from_u64(seed);
         r.set_stream(stream);
-        Self(r)
+        Self {
+            chacha: r,
+            spare: None,
+        }
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0.next_u64()
+        self.chacha.next_u64()
     }
 
     /// Uniform in [0, 1), 53 bits.
     pub fn uniform(&mut self) -> f64 {
-        (self.0.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        (self.chacha.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
     /// Uniform in [lo, hi) (lo when the range is empty).
@@ -32,11 +42,24 @@ impl Rng {
         lo + (hi - lo) * self.uniform()
     }
 
-    /// Standard normal (Box–Muller, one value per pair of uniforms).
+    /// Standard normal (Marsaglia's polar form of Box–Muller): a point uniform in the unit
+    /// disc gives two independent normals, one now and the other at the next call. No sine or
+    /// cosine, and half the logarithms and roots of one value per pair: the draws were a third
+    /// of a realistic flight's cost.
     pub fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform(); // (0, 1]
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        loop {
+            let x = 2.0 * self.uniform() - 1.0;
+            let y = 2.0 * self.uniform() - 1.0;
+            let s = x * x + y * y;
+            if s > 0.0 && s < 1.0 {
+                let f = (-2.0 * s.ln() / s).sqrt();
+                self.spare = Some(y * f);
+                return x * f;
+            }
+        }
     }
 
     /// One of `n` choices, uniformly.
@@ -59,6 +82,9 @@ mod tests {
         // Standard errors: 1/√n = 0.0022 for the mean, √(2/n) = 0.0032 for the variance.
         assert!(mean.abs() < 0.01, "{mean}");
         assert!((var - 1.0).abs() < 0.015, "{var}");
+        // The two halves of each pair are uncorrelated (standard error 1/√(n/2) = 0.0032).
+        let pairs = xs.chunks(2).map(|p| p[0] * p[1]).sum::<f64>() / (n / 2) as f64;
+        assert!(pairs.abs() < 0.015, "{pairs}");
     }
 
     #[test]
