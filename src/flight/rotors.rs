@@ -175,6 +175,8 @@ pub fn allocate_pair(
     let mut p = invert_pair(v, pair, u_out, tau_out);
     p.saturated |= u_out != u || tau_out != tau;
     (p, u_out, tau_out)
+}
+
 /// The quadrotor mixer's terms for thrust `u` and torques `tau`: each motor's squared speed is
 /// `thrust` ± `roll` or `pitch` + `YAW_SIGN[i]`·`yaw` (SPEC §2, the rotor map inverted).
 #[derive(Debug, Clone, Copy, PartialEq)]
