@@ -7,6 +7,7 @@
 //! The shipped files are compiled in ([`embedded`]): a default path `config/NAME` that is not on
 //! disk reads the built-in copy, so the programs work from any folder.
 pub mod embedded;
+pub mod params;
 
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};

@@ -39,6 +39,10 @@ pub struct DaemonArgs {
     pub tlog: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// Keep the parameters a ground station sets (PARAM_SET) in this file, and start from it:
+    /// the configuration file, then this file, then `--set`. Written atomically on every change.
+    #[arg(long, value_name = "PATH")]
+    pub params: Option<PathBuf>,
     /// MAVLink 2 signing key: a file holding the 32-byte secret as 64 hex digits. With it,
     /// everything sent is signed and unsigned, badly signed or replayed frames are dropped
     /// (except unsigned ones on the links `signing.allow_unsigned_links` names).
@@ -56,10 +60,14 @@ pub struct DaemonOptions {
     pub record: bool,
     /// Keep receive-to-send times (the bench reads them).
     pub latencies: bool,
+    /// Persist parameter changes here; the mask says which entries of `DAEMON_PARAMS` the file
+    /// held at start-up.
+    pub params: Option<(PathBuf, u128)>,
 }
 
 pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
-    let mut cfg = DaemonConfig::load(&a.config, &a.sets)?;
+    let (mut cfg, persisted) =
+        DaemonConfig::load_with_params(&a.config, a.params.as_deref(), &a.sets)?;
     if let Some(l) = a.law {
         cfg.supervisor.law = l;
     }
@@ -76,6 +84,7 @@ pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
         lockstep: a.lockstep,
         tlog: a.tlog,
         signing_key,
+        params: a.params.map(|p| (p, persisted)),
         ..Default::default()
     };
     let rt = super::runtime()?;
@@ -116,7 +125,11 @@ pub async fn run(
     for t in [&mut heartbeat, &mut status, &mut counters, &mut control] {
         t.set_missed_tick_behavior(MissedTickBehavior::Delay);
     }
+    let cfg_rates = cfg.rates;
     let mut node = Node::new(cfg, opts.lockstep, opts.record);
+    if let Some((_, mask)) = &opts.params {
+        node.set_persisted(*mask);
+    }
     let mut latencies = Vec::with_capacity(if opts.latencies { 1 << 20 } else { 0 });
     let mut vbuf = vec![0u8; RECV_BUFFER_LEN];
     let mut gbuf = vec![0u8; RECV_BUFFER_LEN];
@@ -162,6 +175,26 @@ pub async fn run(
             latencies.push(t0.elapsed().as_nanos().min(u32::MAX as u128) as u32);
         }
         out.clear();
+        if let Some(s) = node.take_streams() {
+            // SET_MESSAGE_INTERVAL: the timers follow (a stream that is off keeps its timer and
+            // sends nothing).
+            heartbeat = interval(hz(s.heartbeat_hz));
+            status = interval(hz(s
+                .actuator_status_hz
+                .unwrap_or(cfg_rates.actuator_status_hz)));
+            counters = interval(hz(s.counters_hz.unwrap_or(cfg_rates.counters_hz)));
+            for t in [&mut heartbeat, &mut status, &mut counters] {
+                t.set_missed_tick_behavior(MissedTickBehavior::Delay);
+            }
+        }
+        if let Some((path, _)) = &opts.params {
+            if let Some(text) = node.take_params_file() {
+                match crate::config::params::write_atomically(path, &text) {
+                    Ok(()) => tracing::info!("parameters saved to {}", path.display()),
+                    Err(e) => tracing::error!("saving parameters to {}: {e}", path.display()),
+                }
+            }
+        }
         if node.mode() != mode {
             mode = node.mode();
             if let Some(tx) = &mode_tx {

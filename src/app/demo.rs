@@ -24,6 +24,9 @@ pub enum Failure {
     Off,
     /// The propeller is lost: the motor spins without thrust.
     Prop,
+    /// Nothing fails: the vehicle hovers until a ground station lands it (MAV_CMD_NAV_LAND to
+    /// component 191) or terminates it, or the flight's time runs out.
+    None,
 }
 
 #[derive(Debug, Args)]
@@ -48,6 +51,9 @@ pub struct DemoArgs {
     /// Hover this long before the failure (s), 0 to 1e7.
     #[arg(long, default_value_t = 5.0, value_parser = super::cli::duration_s)]
     pub hover_s: f64,
+    /// End the flight after this long (s) if it has not landed; default: the hover plus 120 s.
+    #[arg(long, value_parser = super::cli::duration_s)]
+    pub duration_s: Option<f64>,
     #[arg(long, default_value = "config/sitl-hover.toml")]
     pub scenario: PathBuf,
     #[arg(long, default_value = "config/daemon.toml")]
@@ -79,15 +85,22 @@ pub struct Summary {
 pub fn main(a: DemoArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let rt = super::runtime()?;
-    let (s, d, kind) = rt.block_on(fly(&a))?;
-    let summary = summarise(&a, &s, &d, kind, started.elapsed().as_secs_f64());
+    let (s, d, law) = rt.block_on(fly(&a))?;
+    let summary = summarise(&a, &s, &d, law, started.elapsed().as_secs_f64());
     std::fs::write(
         a.out.join("summary.json"),
         serde_json::to_string_pretty(&summary)? + "\n",
     )?;
-    figures(&a.out, &d, kind)?;
+    figures(&a.out, &d, law)?;
     print_summary(&summary, &a.out);
     if summary.final_mode != "LANDED" {
+        if matches!(a.failure, Failure::None) {
+            anyhow::bail!(
+                "the vehicle did not land (final mode {}): with --failure none it lands on a \
+                 ground station's MAV_CMD_NAV_LAND to component 191 (--realtime --gcs ...)",
+                summary.final_mode
+            );
+        }
         anyhow::bail!(
             "the vehicle did not land (final mode {})",
             summary.final_mode
@@ -101,21 +114,27 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
     if let Some(l) = a.law {
         cfg.supervisor.law = l;
     }
-    let kind = cfg.supervisor.law;
+    let law = cfg.supervisor.law;
     // The demo knows the delay it simulates: the daemon compensates the round trip.
     if cfg.supervisor.delay_compensation_ms == 0.0 {
         cfg.supervisor.delay_compensation_ms = 2.0 * a.delay_ms.max(0.0);
     }
     let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let mut scn = SitlScenario::load(&a.scenario, &[])?;
-    scn.failures = vec![ScheduledFailure {
-        t_s: a.hover_s,
-        motor: Motor::new(a.motor)?,
-        kind: match a.failure {
-            Failure::Off => FailureKind::Off,
-            Failure::Prop => FailureKind::Prop,
-        },
-    }];
+    let kind = match a.failure {
+        Failure::Off => Some(FailureKind::Off),
+        Failure::Prop => Some(FailureKind::Prop),
+        Failure::None => None,
+    };
+    let motor = Motor::new(a.motor)?;
+    scn.failures = kind
+        .map(|kind| ScheduledFailure {
+            t_s: a.hover_s,
+            motor,
+            kind,
+        })
+        .into_iter()
+        .collect();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
 
     // The daemon listens on a free port; the vehicle sends there. Telemetry goes to the given
@@ -139,7 +158,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         lockstep,
         speed: 1.0,
         delay: Duration::from_secs_f64(a.delay_ms.max(0.0) / 1000.0),
-        duration_s: Some(a.hover_s + 120.0),
+        duration_s: Some(a.duration_s.unwrap_or(a.hover_s + 120.0)),
         tlog: Some(a.out.join("sitl.tlog")),
         record: true,
         signing_key: signing_key.clone(),
@@ -150,6 +169,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         record: true,
         latencies: false,
         signing_key,
+        params: None,
     };
     let landed = async move {
         while !matches!(*mode_rx.borrow(), Mode::Landed | Mode::Terminated) {
@@ -187,7 +207,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         }
     };
     let (s, d, ()) = tokio::join!(sitl_task, daemon_task, drain);
-    Ok((s?, d?, kind))
+    Ok((s?, d?, law))
 }
 
 fn summarise(a: &DemoArgs, s: &SitlReport, d: &DaemonReport, kind: LawKind, wall: f64) -> Summary {
@@ -228,6 +248,7 @@ fn summarise(a: &DemoArgs, s: &SitlReport, d: &DaemonReport, kind: LawKind, wall
         failure: match a.failure {
             Failure::Off => "motor off",
             Failure::Prop => "propeller lost",
+            Failure::None => "none",
         },
         final_mode: d.mode.name(),
         detection_latency_ms: latency,
@@ -263,12 +284,16 @@ fn print_summary(s: &Summary, out: &Path) {
         Some(x) => format!("{x:.digits$} {unit}"),
         None => "n/a".to_string(),
     };
-    say!(
-        "birotor demo: motor {} {}, law {}",
-        s.failed_motor,
-        s.failure,
-        s.law
-    );
+    if s.failure == "none" {
+        say!("birotor demo: no failure, law {}", s.law);
+    } else {
+        say!(
+            "birotor demo: motor {} {}, law {}",
+            s.failed_motor,
+            s.failure,
+            s.law
+        );
+    }
     say!("  final mode           {}", s.final_mode);
     say!(
         "  detection latency    {}",

@@ -328,6 +328,8 @@ pub struct Supervisor {
     /// The state the last step flew (measured, or coasted from one), before delay prediction.
     flown: Option<State>,
     stale: StaleRung,
+    /// The operator's landing in NOMINAL (`land_now`), once commanded.
+    quad_landing: Option<QuadLanding>,
 }
 
 impl Supervisor {
@@ -361,6 +363,7 @@ impl Supervisor {
             ),
             flown: None,
             stale: StaleRung::Fresh,
+            quad_landing: None,
             cfg,
         }
     }
@@ -599,7 +602,11 @@ impl Supervisor {
             Phase::Waiting => Command::default(),
             Phase::Nominal => {
                 self.phase = Phase::Nominal;
-                self.nominal(state)
+                if self.quad_landing_step(time_us, state, measured, ev) {
+                    Command::OFF
+                } else {
+                    self.nominal(state)
+                }
             }
             Phase::Emergency(e) => {
                 // Taken out for the step; `emergency` does not look at `self.phase`.
@@ -787,6 +794,142 @@ impl Supervisor {
         self.last = cmd;
         cmd
     }
+
+    // The operator's entry points (issue 11): commands and parameters from a ground station.
+
+    /// Land now, at the current position. In NOMINAL as a quadrotor: the target descends from
+    /// where the vehicle is at `landing.descent_speed_m_s` and on below the ground, and the
+    /// touchdown rule ends it (LANDED, motors off). In EMERGENCY the landing is re-planned from
+    /// the next state. Anywhere else there is nothing to land.
+    pub fn land_now(&mut self) -> LandNow {
+        match &mut self.phase {
+            Phase::Nominal => {
+                if self.quad_landing.is_none() {
+                    self.quad_landing = Some(QuadLanding::default());
+                }
+                LandNow::Quad
+            }
+            Phase::Emergency(e) => {
+                e.plan = None;
+                LandNow::Replanned
+            }
+            _ => LandNow::NotFlying,
+        }
+    }
+
+    /// Whether an operator's landing is under way in NOMINAL.
+    pub fn quad_landing(&self) -> bool {
+        self.quad_landing.is_some() && self.mode() == Mode::Nominal
+    }
+
+    /// One NOMINAL step of the operator's landing, if there is one: moves the target; true once
+    /// touched down (then LANDED, with its events).
+    fn quad_landing_step(
+        &mut self,
+        time_us: u64,
+        state: &State,
+        measured: Option<&State>,
+        ev: &mut Events,
+    ) -> bool {
+        let Some(l) = self.quad_landing.as_mut() else {
+            return false;
+        };
+        let (t0, from) = *l.start.get_or_insert((time_us, state.position));
+        let t = time_us.saturating_sub(t0) as f64 * 1e-6;
+        // NED: down is +z. The target goes on below the ground, as the emergency plan's ramp
+        // does, so that the vehicle settles on the ground rather than hovering over it.
+        let z = from.z + self.cfg.landing.descent_speed_m_s * t;
+        let yaw = self.target.map(|t| t.yaw).unwrap_or(0.0);
+        self.target = Some(QuadTarget {
+            position: Vector3::new(from.x, from.y, z),
+            yaw,
+        });
+        let below = z >= self.cfg.ground_z_m;
+        let td = &self.cfg.touchdown;
+        if below && measured.is_some_and(|m| touched_down(td, &mut l.progress, time_us, m)) {
+            self.quad_landing = None;
+            ev.push(Event::Touchdown);
+            self.enter(Phase::Landed, ev);
+            return true;
+        }
+        false
+    }
+
+    /// Cut every motor now, on the operator's word (MAV_CMD_DO_FLIGHTTERMINATION): TERMINATED.
+    pub fn terminate_by_operator(&mut self) -> Events {
+        let mut ev = Events::default();
+        self.last = Command::OFF;
+        self.quad_landing = None;
+        self.enter(Phase::Terminated, &mut ev);
+        checked(ev)
+    }
+
+    /// A rehearsed failure (MAV_CMD_INJECT_FAILURE to this component): in NOMINAL, act as if
+    /// `motor` had been detected failed at the last step's time (its opposite off, birotor flight
+    /// to a landing); the motor itself is only commanded, never touched. None elsewhere.
+    pub fn rehearse_failure(&mut self, motor: Motor) -> Option<Events> {
+        if self.mode() != Mode::Nominal {
+            return None;
+        }
+        let mut ev = Events::default();
+        let d = Detection {
+            motor,
+            cause: Cause::Flag,
+            time_us: self.last_time_us.unwrap_or(0),
+        };
+        self.quad_landing = None;
+        self.on_failure(d, &mut ev);
+        Some(checked(ev))
+    }
+
+    /// New gains, law and limits (parameters): refused (false) in EMERGENCY, where the flying
+    /// law and its plan stay as they are; otherwise the next failure flies them.
+    pub fn retune(&mut self, cfg: SupervisorConfig, laws: LawsConfig) -> bool {
+        if self.mode() == Mode::Emergency {
+            return false;
+        }
+        self.cfg = cfg;
+        self.laws = laws;
+        true
+    }
+
+    /// The section the supervisor flies by, and the gains (what `retune` last gave it).
+    pub fn config(&self) -> &SupervisorConfig {
+        &self.cfg
+    }
+    pub fn laws(&self) -> &LawsConfig {
+        &self.laws
+    }
+
+    /// New detector thresholds: only on the ground (WAITING, LANDED, TERMINATED), since a new
+    /// detector starts its persistences and telemetry watch afresh.
+    pub fn retune_detector(&mut self, detector: &DetectorConfig) -> bool {
+        if !matches!(self.mode(), Mode::Waiting | Mode::Landed | Mode::Terminated) {
+            return false;
+        }
+        self.detector = Detector::new(detector, &self.vehicle);
+        self.telemetry = self.detector.telemetry();
+        true
+    }
+}
+
+/// What `Supervisor::land_now` did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LandNow {
+    /// NOMINAL: a quadrotor descent at the current position.
+    Quad,
+    /// EMERGENCY: the landing plan is made again from the next state.
+    Replanned,
+    /// Waiting, landed or terminated: nothing to do.
+    NotFlying,
+}
+
+/// The operator's quadrotor landing: where and when it started (the first step after the
+/// command), and the touchdown rule's progress.
+#[derive(Debug, Clone, Copy, Default)]
+struct QuadLanding {
+    start: Option<(u64, Vector3<f64>)>,
+    progress: Option<(f64, u64)>,
 }
 
 /// Touchdown: slow, and no descent progress for `hold_s`.

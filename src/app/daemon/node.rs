@@ -3,25 +3,33 @@
 //! bytes; this file decides who is trusted and what is obeyed, and hands accepted state to
 //! `flight::supervisor`. Every frame that arrives ends in exactly one counter (see [`Counters`]),
 //! so a fuzz test can check that nothing goes silently.
-use super::super::daemon_config::DaemonConfig;
+use super::super::daemon_config::{DaemonConfig, DAEMON_PARAMS};
 use super::super::wire::Wire;
+use crate::config::params::{self, Apply, Kind};
+use crate::config::Validate;
 use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
 use crate::flight::detector::{EscFlags, EscSample, Telemetry};
 use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
 use crate::flight::rotors::Pair;
 use crate::flight::state::State;
-use crate::flight::supervisor::{Command, Event, Events, Mode, StaleRung, Supervisor, Termination};
+use crate::flight::supervisor::{
+    Command, Event, Events, LandNow, Mode, NominalRole, StaleRung, Supervisor, Termination,
+};
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
     esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
     state_from_euler_and_position, state_from_odometry, EscStatus, Rejected,
 };
 use crate::link::dialect::{
-    MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
-    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, HEARTBEAT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavParamType, MavResult, MavSeverity, MavState,
+    MavType, ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA,
+    PARAM_SET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use crate::link::gcs::{command_ack, named_float, named_int, status_text};
+use crate::link::gcs::{
+    autopilot_version, capabilities, command_ack, command_ack_to, message_interval, named_float,
+    named_int, param_name, param_value, status_text,
+};
 use crate::link::{DecodeCounters, LinkName, MavHeader, MavMessage, SigningCounters};
 use nalgebra::Vector3;
 use std::net::SocketAddr;
@@ -64,6 +72,18 @@ pub struct Counters {
     pub cmd_fence: u64,
     /// Commands and set-points addressed to someone else.
     pub cmd_other: u64,
+    /// Operator commands refused (DENIED or FAILED).
+    pub cmd_denied: u64,
+    // Parameters.
+    /// PARAM_REQUEST_LIST and PARAM_REQUEST_READ answered.
+    pub prm_read: u64,
+    /// PARAM_SET accepted.
+    pub prm_set: u64,
+    /// PARAM_SET refused (out of range, not an integer, wrong type, inconsistent): the old value
+    /// echoed.
+    pub prm_refused: u64,
+    /// Parameter requests naming no parameter (unknown name or index).
+    pub prm_unknown: u64,
     /// Frames of a type the daemon does not act on (heartbeats, ...).
     pub rx_other: u64,
 }
@@ -153,7 +173,45 @@ pub struct Node {
     /// The geofence's centre: the first position seen.
     origin: Option<Vector3<f64>>,
     report: DaemonReport,
+    /// The parameters' state (what the ground station set and what flies).
+    prm: ParamState,
+    /// The operator's landing, to be answered (final COMMAND_ACK) when it ends: the requester.
+    land_ack: Option<(u8, u8)>,
+    /// Telemetry streams (SET_MESSAGE_INTERVAL): rates in Hz, None = off.
+    streams: Streams,
 }
+
+/// Rates of the daemon's periodic messages; the shell's timers follow them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Streams {
+    pub heartbeat_hz: f64,
+    pub actuator_status_hz: Option<f64>,
+    pub counters_hz: Option<f64>,
+    /// Changed since the shell last looked (`take_streams`).
+    changed: bool,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct ParamState {
+    /// Entries of `DAEMON_PARAMS` to persist (loaded from the file or set since).
+    persisted: u128,
+    /// A set was accepted: the shell should write the file.
+    dirty: bool,
+    /// A change waits for a safe moment to reach the supervisor: outside EMERGENCY (gains, law,
+    /// limits) or on the ground (detector, role).
+    tune: bool,
+    ground: bool,
+    /// The role the supervisor flies (the configuration's may wait for the ground).
+    role: NominalRole,
+}
+
+/// MAVLink message ids the daemon sends on a timer or on request.
+const MSG_HEARTBEAT: u32 = 0;
+const MSG_NAMED_VALUE_INT: u32 = 252;
+const MSG_ACTUATOR_OUTPUT_STATUS: u32 = 375;
+const MSG_AUTOPILOT_VERSION: u32 = 148;
+const MSG_MESSAGE_INTERVAL: u32 = 244;
+const LAND: MavCmd = MavCmd::MAV_CMD_NAV_LAND;
 
 /// Log the first few occurrences of a cause, then every power of two: a flood of bad input
 /// costs a few dozen lines, not megabytes.
@@ -219,6 +277,17 @@ impl Node {
                 law: Some(cfg.supervisor.law),
                 ..Default::default()
             },
+            prm: ParamState {
+                role: cfg.supervisor.nominal,
+                ..Default::default()
+            },
+            land_ack: None,
+            streams: Streams {
+                heartbeat_hz: cfg.rates.heartbeat_hz,
+                actuator_status_hz: Some(cfg.rates.actuator_status_hz),
+                counters_hz: Some(cfg.rates.counters_hz),
+                changed: false,
+            },
             cfg,
         }
     }
@@ -264,6 +333,11 @@ impl Node {
             + c.cmd_sysid
             + c.cmd_fence
             + c.cmd_other
+            + c.cmd_denied
+            + c.prm_read
+            + c.prm_set
+            + c.prm_refused
+            + c.prm_unknown
             + c.rx_other
     }
 
@@ -599,6 +673,9 @@ impl Node {
                 status_text(MavSeverity::MAV_SEVERITY_NOTICE, "state back"),
             );
         }
+        if self.prm.tune || self.prm.ground {
+            self.apply_params();
+        }
         let (cmd, ev) = self.sup.step(core, &state);
         if cmd.send {
             self.actuate(t, &cmd, out);
@@ -646,12 +723,37 @@ impl Node {
                 } else if !self.cfg.gcs.systems.allows(h.system_id) {
                     self.refused_system(h);
                 } else {
-                    self.unsupported(
-                        c.command,
-                        c.target_component,
-                        Dest::Link(LinkName::Gcs),
-                        out,
-                    );
+                    self.command(h, c, out);
+                }
+            }
+            MavMessage::PARAM_REQUEST_LIST(r) => {
+                if self.param_request_for_us(h, r.target_system, r.target_component) {
+                    self.counters.prm_read += 1;
+                    for i in 0..DAEMON_PARAMS.len() {
+                        out.push(Dest::Link(LinkName::Gcs), self.param_message(i));
+                    }
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                if self.param_request_for_us(h, r.target_system, r.target_component) {
+                    let i = match usize::try_from(r.param_index) {
+                        Ok(i) => (i < DAEMON_PARAMS.len()).then_some(i),
+                        Err(_) => param_name(&r.param_id)
+                            .and_then(|n| params::find(DAEMON_PARAMS, n))
+                            .map(|(i, _)| i),
+                    };
+                    match i {
+                        Some(i) => {
+                            self.counters.prm_read += 1;
+                            out.push(Dest::Link(LinkName::Gcs), self.param_message(i));
+                        }
+                        None => self.param_unknown(param_name(&r.param_id).unwrap_or("?"), out),
+                    }
+                }
+            }
+            MavMessage::PARAM_SET(p) => {
+                if self.param_request_for_us(h, p.target_system, p.target_component) {
+                    self.param_set(p, out);
                 }
             }
             MavMessage::ODOMETRY(_)
@@ -662,6 +764,389 @@ impl Node {
                 self.counters.st_source += 1;
             }
             _ => self.counters.rx_other += 1,
+        }
+    }
+
+    // ---- Parameters (config::params; the table is daemon_config::DAEMON_PARAMS). ----
+
+    /// The entries persisted from a `--params` file at start-up.
+    pub fn set_persisted(&mut self, mask: u128) {
+        self.prm.persisted = mask;
+    }
+
+    /// The supervisor (its mode, and what it flies by).
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.sup
+    }
+
+    /// The configuration as the ground station has set it (what PARAM_VALUE reports).
+    pub fn config(&self) -> &DaemonConfig {
+        &self.cfg
+    }
+
+    /// After an accepted PARAM_SET: the parameters file's new text (the shell writes it).
+    pub fn take_params_file(&mut self) -> Option<String> {
+        if !std::mem::take(&mut self.prm.dirty) {
+            return None;
+        }
+        Some(params::render_file(
+            "birotor daemon",
+            DAEMON_PARAMS,
+            &self.cfg,
+            self.prm.persisted,
+        ))
+    }
+
+    /// The telemetry rates, when SET_MESSAGE_INTERVAL changed them since the last call.
+    pub fn take_streams(&mut self) -> Option<Streams> {
+        if !std::mem::take(&mut self.streams.changed) {
+            return None;
+        }
+        Some(self.streams)
+    }
+
+    fn param_request_for_us(&mut self, h: &MavHeader, system: u8, component: u8) -> bool {
+        if !self.for_us(system, component) {
+            self.counters.cmd_other += 1;
+            false
+        } else if !self.cfg.gcs.systems.allows(h.system_id) {
+            self.refused_system(h);
+            false
+        } else {
+            true
+        }
+    }
+
+    fn param_message(&self, i: usize) -> MavMessage {
+        let p = &DAEMON_PARAMS[i];
+        param_value(p.name, p.wire(&self.cfg), i, DAEMON_PARAMS.len())
+    }
+
+    fn param_unknown(&mut self, name: &str, out: &mut Outbox) {
+        self.counters.prm_unknown += 1;
+        if loud(self.counters.prm_unknown) {
+            tracing::warn!(
+                "parameter {name:?} unknown ({} so far)",
+                self.counters.prm_unknown
+            );
+            out.push(
+                Dest::Link(LinkName::Gcs),
+                status_text(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("param {name}: unknown"),
+                ),
+            );
+        }
+    }
+
+    /// PARAM_SET: checked against the entry's range and kind, then the whole configuration's
+    /// rules; accepted or not, a PARAM_VALUE with the value now in force goes back.
+    fn param_set(&mut self, m: &PARAM_SET_DATA, out: &mut Outbox) {
+        let name = param_name(&m.param_id).unwrap_or("?");
+        let Some((i, p)) = params::find(DAEMON_PARAMS, name) else {
+            self.param_unknown(name, out);
+            return;
+        };
+        let v = params::from_wire(m.param_value);
+        let verdict = if m.param_type != MavParamType::MAV_PARAM_TYPE_REAL32 {
+            Err(format!("{} is REAL32", p.name))
+        } else {
+            p.check(v).and_then(|()| {
+                let mut next = self.cfg.clone();
+                (p.set)(&mut next, v);
+                next.validate()
+                    .map(|()| next)
+                    .map_err(|e| format!("{}: {}", p.name, e.message))
+            })
+        };
+        let g = Dest::Link(LinkName::Gcs);
+        match verdict {
+            Ok(next) => {
+                self.cfg = next;
+                self.counters.prm_set += 1;
+                self.prm.persisted |= 1u128 << i;
+                self.prm.dirty = true;
+                let shown = match p.kind {
+                    Kind::Choice(w) => w.get(v as usize).copied().unwrap_or("?").to_string(),
+                    _ => crate::config::show(v),
+                };
+                let mode = self.sup.mode();
+                let wait = match p.apply {
+                    Apply::Now => None,
+                    Apply::OutsideEmergency => {
+                        self.prm.tune = true;
+                        (mode == Mode::Emergency).then_some("after this emergency")
+                    }
+                    Apply::OnGround => {
+                        self.prm.ground = true;
+                        matches!(mode, Mode::Nominal | Mode::Emergency).then_some("once landed")
+                    }
+                };
+                tracing::info!(
+                    "parameter {} ({}) = {shown}{}",
+                    p.name,
+                    p.key(),
+                    wait.map_or(String::new(), |w| format!(", in effect {w}"))
+                );
+                if let Some(w) = wait {
+                    let t = format!("{} = {shown}: in effect {w}", p.name);
+                    out.push(g, status_text(MavSeverity::MAV_SEVERITY_NOTICE, &t));
+                }
+            }
+            Err(why) => {
+                self.counters.prm_refused += 1;
+                if loud(self.counters.prm_refused) {
+                    tracing::warn!(
+                        "PARAM_SET {} = {} refused: {why} ({} so far)",
+                        p.name,
+                        m.param_value,
+                        self.counters.prm_refused
+                    );
+                }
+                let t = format!("refused: {why}");
+                out.push(g, status_text(MavSeverity::MAV_SEVERITY_WARNING, &t));
+            }
+        }
+        out.push(g, self.param_message(i));
+    }
+
+    /// Hand what the ground station set to the supervisor where it is safe (`Apply`).
+    fn apply_params(&mut self) {
+        let ground = matches!(
+            self.sup.mode(),
+            Mode::Waiting | Mode::Landed | Mode::Terminated
+        );
+        if self.prm.ground && ground && self.sup.retune_detector(&self.cfg.detector) {
+            self.prm.tune = true; // the role goes with the supervisor's section
+            self.prm.ground = false;
+            self.prm.role = self.cfg.supervisor.nominal;
+        }
+        if self.prm.tune {
+            let mut s = self.cfg.supervisor.clone();
+            s.nominal = self.prm.role;
+            if self.sup.retune(s, self.cfg.laws.clone()) {
+                self.prm.tune = false;
+                tracing::info!("parameters in effect");
+            }
+        }
+    }
+
+    // ---- Operator commands (COMMAND_LONG to component 191). ----
+
+    // REQUEST_AUTOPILOT_CAPABILITIES is superseded by REQUEST_MESSAGE, but ground stations still
+    // send it.
+    #[allow(deprecated)]
+    fn command(&mut self, h: &MavHeader, c: &COMMAND_LONG_DATA, out: &mut Outbox) {
+        let to = (h.system_id.min(255) as u8, h.component_id);
+        let g = Dest::Link(LinkName::Gcs);
+        let cmd = c.command;
+        // Each answer: the ACK, then a STATUSTEXT saying what happened.
+        let mut answer = |node: &mut Self, result: MavResult, sev: MavSeverity, text: &str| {
+            if matches!(
+                result,
+                MavResult::MAV_RESULT_DENIED | MavResult::MAV_RESULT_FAILED
+            ) {
+                node.counters.cmd_denied += 1;
+            } else {
+                node.counters.cmd_ok += 1;
+            }
+            tracing::info!("{cmd:?} from {}/{}: {result:?}, {text}", to.0, to.1);
+            out.push(g, command_ack_to(cmd, result, 0, to));
+            if !text.is_empty() {
+                out.push(g, status_text(sev, text));
+            }
+        };
+        use MavResult::*;
+        use MavSeverity::*;
+        match cmd {
+            MavCmd::MAV_CMD_NAV_LAND => match self.sup.land_now() {
+                LandNow::Quad => {
+                    self.land_ack = Some(to);
+                    answer(
+                        self,
+                        MAV_RESULT_IN_PROGRESS,
+                        MAV_SEVERITY_INFO,
+                        "land: descending here",
+                    );
+                }
+                LandNow::Replanned => {
+                    self.land_ack = Some(to);
+                    answer(
+                        self,
+                        MAV_RESULT_IN_PROGRESS,
+                        MAV_SEVERITY_INFO,
+                        "land: re-planned from here",
+                    );
+                }
+                LandNow::NotFlying => {
+                    let t = format!("land refused: {}", self.sup.mode().name());
+                    answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_WARNING, &t);
+                }
+            },
+            MavCmd::MAV_CMD_DO_FLIGHTTERMINATION => {
+                if c.param1 > 0.5 {
+                    let ev = self.sup.terminate_by_operator();
+                    answer(
+                        self,
+                        MAV_RESULT_ACCEPTED,
+                        MAV_SEVERITY_EMERGENCY,
+                        "TERMINATE: operator",
+                    );
+                    self.events(&ev, out);
+                    // In real time the motors stop now, not at the next state.
+                    if !self.lockstep && self.accepted_at.is_some() {
+                        let t = self.vehicle_us;
+                        self.actuate(t, &Command::OFF, out);
+                    }
+                } else {
+                    answer(
+                        self,
+                        MAV_RESULT_FAILED,
+                        MAV_SEVERITY_INFO,
+                        "terminate: param1 <= 0.5, nothing done",
+                    );
+                }
+            }
+            MavCmd::MAV_CMD_INJECT_FAILURE => {
+                if c.target_component == 0 {
+                    // A broadcast injection is for the vehicle (the plant), not a rehearsal.
+                    self.counters.cmd_other += 1;
+                    return;
+                }
+                let motor = (c.param1 == 101.0 && c.param2 == 1.0 && c.param3.fract() == 0.0)
+                    .then(|| Motor::new(c.param3 as u8).ok())
+                    .flatten()
+                    .filter(|_| (1.0..=4.0).contains(&c.param3));
+                if !self.cfg.gcs.allow_rehearsal {
+                    answer(
+                        self,
+                        MAV_RESULT_DENIED,
+                        MAV_SEVERITY_WARNING,
+                        "rehearsal refused: GCS_REHEARSAL is 0",
+                    );
+                } else if let Some(m) = motor {
+                    match self.sup.rehearse_failure(m) {
+                        Some(ev) => {
+                            let t = format!("rehearsal: motor {m} treated as failed");
+                            answer(self, MAV_RESULT_ACCEPTED, MAV_SEVERITY_CRITICAL, &t);
+                            self.events(&ev, out);
+                        }
+                        None => {
+                            let t = format!("rehearsal refused: {}", self.sup.mode().name());
+                            answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_WARNING, &t);
+                        }
+                    }
+                } else {
+                    answer(
+                        self,
+                        MAV_RESULT_DENIED,
+                        MAV_SEVERITY_WARNING,
+                        "rehearsal: only unit 101, type OFF, motor 1-4",
+                    );
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE | MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                let id = if cmd == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                    c.param1
+                } else {
+                    MSG_AUTOPILOT_VERSION as f32
+                };
+                let known = id.fract() == 0.0
+                    && matches!(
+                        id as u32,
+                        MSG_AUTOPILOT_VERSION
+                            | MSG_HEARTBEAT
+                            | MSG_ACTUATOR_OUTPUT_STATUS
+                            | MSG_MESSAGE_INTERVAL
+                    );
+                if !known {
+                    let t = format!("REQUEST_MESSAGE {id}: not sent by 191");
+                    answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_INFO, &t);
+                    return;
+                }
+                answer(self, MAV_RESULT_ACCEPTED, MAV_SEVERITY_INFO, "");
+                match id as u32 {
+                    MSG_AUTOPILOT_VERSION => out.push(g, autopilot_version(capabilities())),
+                    MSG_HEARTBEAT => self.heartbeat(out),
+                    MSG_ACTUATOR_OUTPUT_STATUS => {
+                        let speeds = self.sup.last_command().speeds;
+                        out.push(
+                            g,
+                            MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(
+                                self.vehicle_us,
+                                &speeds,
+                                0b1111,
+                            )),
+                        );
+                    }
+                    _ => {
+                        let of = c.param2 as u32;
+                        let hz = match of {
+                            MSG_HEARTBEAT => Some(self.streams.heartbeat_hz),
+                            MSG_ACTUATOR_OUTPUT_STATUS => self.streams.actuator_status_hz,
+                            MSG_NAMED_VALUE_INT => self.streams.counters_hz,
+                            _ => Some(0.0),
+                        };
+                        let us = match hz {
+                            None => -1,
+                            Some(f) if f > 0.0 => (1e6 / f).round() as i32,
+                            Some(_) => 0, // not one of ours
+                        };
+                        out.push(g, message_interval(of, us));
+                    }
+                }
+            }
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = c.param1;
+                let us = c.param2;
+                let rates = self.cfg.rates;
+                let stream = if id.fract() != 0.0 {
+                    None
+                } else {
+                    match id as u32 {
+                        MSG_HEARTBEAT => Some(("HEARTBEAT", rates.heartbeat_hz)),
+                        MSG_ACTUATOR_OUTPUT_STATUS => {
+                            Some(("ACTUATOR_OUTPUT_STATUS", rates.actuator_status_hz))
+                        }
+                        MSG_NAMED_VALUE_INT => Some(("NAMED_VALUE_INT", rates.counters_hz)),
+                        _ => None,
+                    }
+                };
+                let Some((name, default_hz)) = stream else {
+                    let t = format!("SET_MESSAGE_INTERVAL {id}: not sent by 191");
+                    answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_INFO, &t);
+                    return;
+                };
+                // -1 stops the stream, 0 restores the configured rate, else the interval in µs.
+                let hz = if us == -1.0 {
+                    None
+                } else if us == 0.0 {
+                    Some(default_hz)
+                } else {
+                    Some(1e6 / f64::from(us))
+                };
+                let ok = match hz {
+                    None => id as u32 != MSG_HEARTBEAT, // the link's liveness stays
+                    Some(f) => crate::config::frequency("interval", f).is_ok(),
+                };
+                if !ok {
+                    let t = format!("{name}: interval {us} us refused");
+                    answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_WARNING, &t);
+                    return;
+                }
+                match id as u32 {
+                    MSG_HEARTBEAT => self.streams.heartbeat_hz = hz.unwrap_or(default_hz),
+                    MSG_ACTUATOR_OUTPUT_STATUS => self.streams.actuator_status_hz = hz,
+                    _ => self.streams.counters_hz = hz,
+                }
+                self.streams.changed = true;
+                let t = match hz {
+                    Some(f) => format!("{name} at {} Hz", crate::config::show(f)),
+                    None => format!("{name} off"),
+                };
+                answer(self, MAV_RESULT_ACCEPTED, MAV_SEVERITY_INFO, &t);
+            }
+            _ => self.unsupported(c.command, c.target_component, g, out),
         }
     }
 
@@ -745,6 +1230,11 @@ impl Node {
             };
             match e {
                 Event::Mode(m) => {
+                    if m == Mode::Terminated {
+                        if let Some(to) = self.land_ack.take() {
+                            out.push(g, command_ack_to(LAND, MavResult::MAV_RESULT_FAILED, 0, to));
+                        }
+                    }
                     out.push(
                         g,
                         text(
@@ -810,6 +1300,12 @@ impl Node {
                     }
                 }
                 Event::Touchdown => {
+                    if let Some(to) = self.land_ack.take() {
+                        out.push(
+                            g,
+                            command_ack_to(LAND, MavResult::MAV_RESULT_ACCEPTED, 100, to),
+                        );
+                    }
                     out.push(
                         g,
                         text(MavSeverity::MAV_SEVERITY_INFO, "touchdown: motors off"),
@@ -900,7 +1396,7 @@ impl Node {
     }
 
     pub fn actuator_status(&mut self, out: &mut Outbox) {
-        if self.accepted_at.is_none() {
+        if self.accepted_at.is_none() || self.streams.actuator_status_hz.is_none() {
             return;
         }
         let speeds = self.sup.last_command().speeds;
@@ -915,7 +1411,7 @@ impl Node {
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
-    pub fn counter_list(&self) -> [(&'static str, u64); 34] {
+    pub fn counter_list(&self) -> [(&'static str, u64); 39] {
         let c = self.counters;
         let d = self.decode;
         let k = self.clock.counters();
@@ -954,11 +1450,19 @@ impl Node {
             ("cmd_sysid", c.cmd_sysid),
             ("cmd_fence", c.cmd_fence),
             ("cmd_other", c.cmd_other),
+            ("cmd_denied", c.cmd_denied),
+            ("prm_read", c.prm_read),
+            ("prm_set", c.prm_set),
+            ("prm_refuse", c.prm_refused),
+            ("prm_unknwn", c.prm_unknown),
             ("esc_nonfin", det.non_finite),
         ]
     }
 
     pub fn send_counters(&self, out: &mut Outbox) {
+        if self.streams.counters_hz.is_none() {
+            return;
+        }
         let t = self.vehicle_us;
         for (name, v) in self.counter_list() {
             out.push(Dest::Link(LinkName::Gcs), named_int(t, name, v));
@@ -967,6 +1471,9 @@ impl Node {
 
     /// The signing policy's counters (kept by the shell's `Wire`), when signing is in use.
     pub fn send_signing_counters(&self, c: &SigningCounters, out: &mut Outbox) {
+        if self.streams.counters_hz.is_none() {
+            return;
+        }
         let t = self.vehicle_us;
         for (name, v) in c.named() {
             out.push(Dest::Link(LinkName::Gcs), named_int(t, name, v));
