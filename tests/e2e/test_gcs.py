@@ -1,0 +1,230 @@
+"""End to end, the ground-station face of the daemon (issue 11): MAVProxy (pinned in
+sitl/requirements.txt) driven as an operator would, through its own command line, lists and sets
+component 191's parameters, lands the vehicle and terminates it; the test reads what MAVProxy
+printed and the vehicle's ground truth (the sitl's own telemetry to a pymavlink listener). Then,
+with pymavlink: the land command in EMERGENCY, a parameter surviving a daemon restart with
+--params, and signing (an unsigned land refused, a signed one obeyed)."""
+import os
+import re
+import time
+import tomllib
+
+import pexpect
+import pytest
+
+import birotor_mav as bm
+from conftest import HOVER, ROOT, free_udp_port
+
+MAVPROXY = ROOT / ".venv" / "bin" / "mavproxy.py"
+IN_PROGRESS = bm.mavlink.MAV_RESULT_IN_PROGRESS
+ACCEPTED = bm.mavlink.MAV_RESULT_ACCEPTED
+DENIED = bm.mavlink.MAV_RESULT_DENIED
+
+
+class MavProxy:
+    """MAVProxy on a pseudo-terminal, listening on `port`, aimed at component 191. Everything it
+    prints is kept in `text`; `expect` waits for a regular expression in what came after
+    `since`."""
+
+    def __init__(self, port, cwd):
+        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(cwd),
+               "MAVLINK20": "1", "TERM": "dumb"}
+        # No FTP parameter download (the daemon speaks the parameter protocol only).
+        self.child = pexpect.spawn(
+            str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--target-system=1",
+                            "--target-component=191", "--nowait", "--cmd=set param_ftp 0"],
+            cwd=str(cwd), env=env, encoding="utf-8", codec_errors="replace", timeout=5)
+        self.text = ""
+
+    def read(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                self.text += self.child.read_nonblocking(65536, timeout=0.1).replace("\r", "")
+            except pexpect.TIMEOUT:
+                pass
+            except pexpect.EOF:
+                return
+
+    def expect(self, pattern, timeout, since=0):
+        """Waits for `pattern` in the output from `since` on; returns the match."""
+        deadline = time.monotonic() + timeout
+        while True:
+            m = re.search(pattern, self.text[since:], re.MULTILINE)
+            if m:
+                return m
+            if time.monotonic() > deadline:
+                raise AssertionError(f"MAVProxy did not print {pattern!r} in {timeout} s; "
+                                     f"it printed:\n{self.text[-4000:]}")
+            self.read(0.2)
+
+    def command(self, line):
+        """Types `line`; returns the output offset from which its answer is to be looked for."""
+        since = len(self.text)
+        self.child.sendline(line)
+        return since
+
+    def close(self):
+        if self.child.isalive():
+            self.child.sendline("exit")
+            self.child.terminate(force=True)
+
+
+@pytest.fixture
+def operator(rig, tmp_path):
+    """The daemon (real time, --params) telling MAVProxy, the sitl telling the rig's pymavlink
+    listener (the ground truth); both hovering."""
+    if not MAVPROXY.exists():
+        pytest.fail(f"{MAVPROXY} is missing: tests/e2e/run.sh installs sitl/requirements.txt")
+    port = free_udp_port()
+    mp = MavProxy(port, tmp_path)
+    params = tmp_path / "daemon.params"
+    rig._start("daemon", ["daemon", "--vehicle", f"udpin:127.0.0.1:{rig.vehicle_port}",
+                          "--gcs", f"udpout:127.0.0.1:{port}", "--params", params])
+    rig.start_sitl("--scenario", HOVER)
+    gcs = rig.gcs
+    gcs.wait_heartbeats(components=(bm.SITL,))
+    gcs.wait_for(lambda: gcs.t is not None and gcs.t > 1.0, 20, "the vehicle flying")
+    try:
+        yield mp, gcs, params
+    finally:
+        mp.close()
+
+
+def test_mavproxy_lists_sets_and_lands(operator):
+    mp, gcs, params = operator
+    # The parameter list arrives by itself once MAVProxy has seen component 191.
+    n = int(mp.expect(r"Received (\d+) parameters", 20).group(1))
+    assert n > 40
+    since = mp.command("param show BR_*")
+    mp.expect(r"BR_LAW +1\.0$", 5, since)  # backstepping
+    mp.expect(r"BR_TERM_TILT +60\.0$", 5, since)
+    # A set: MAVProxy retries until the PARAM_VALUE echoes the new value.
+    mp.command("param set BS_K_UPSILON 2.5")
+    mp.read(2.0)
+    since = mp.command("param show BS_K_UPSILON")
+    mp.expect(r"BS_K_UPSILON +2\.5$", 5, since)
+    assert "BS_K_UPSILON = 2.5" in params.read_text(), "persisted"
+    # A refused set: the daemon says why, the old value comes back, MAVProxy gives up.
+    since = mp.command("param set BS_K_UPSILON 1e9")
+    mp.expect(r"AP: refused: BS_K_UPSILON out of range 0\.001\.\.1000", 5, since)
+    mp.expect(r"Failed to set BS_K_UPSILON to 1e9 \(invalid returned value 2\.5\)", 10, since)
+    # Land at the current position as a quadrotor.
+    at = gcs.position()
+    since = mp.command("long NAV_LAND")
+    mp.expect(r"Got COMMAND_ACK: NAV_LAND: IN_PROGRESS", 5, since)
+    mp.expect(r"AP: land: descending here", 5, since)
+    # From 4 m at 0.3 m/s: 13.3 s, and the 0.5 s touchdown hold.
+    mp.expect(r"Got COMMAND_ACK: NAV_LAND: ACCEPTED", 30, since)
+    mp.expect(r"AP: touchdown: motors off", 5, since)
+    mp.expect(r"AP: mode LANDED", 5, since)
+    # The ground truth: the sitl's own touchdown, slow, where the command found the vehicle.
+    text = gcs.wait_text("touchdown", 5, comp=bm.SITL)
+    speed = float(re.search(r"touchdown ([0-9.]+) m/s", text).group(1))
+    assert speed < 0.45, text  # the descent's 0.3 m/s and the quad's settling
+    gcs.run_for(1.0)
+    x, y, z = gcs.position()
+    assert abs(z) < 0.05, f"on the ground: z = {z}"
+    assert ((x - at[0]) ** 2 + (y - at[1]) ** 2) ** 0.5 < 0.1, f"landed at {(x, y)}, from {at}"
+
+
+def test_mavproxy_terminates(operator):
+    mp, gcs, _ = operator
+    mp.expect(r"Received (\d+) parameters", 20)
+    # The "is it supported" probe: FAILED, nothing done.
+    since = mp.command("long DO_FLIGHTTERMINATION 0")
+    mp.expect(r"Got COMMAND_ACK: DO_FLIGHTTERMINATION: FAILED", 5, since)
+    gcs.run_for(0.5)
+    assert gcs.position()[2] < -3.5, "still hovering"
+    since = mp.command("long DO_FLIGHTTERMINATION 1")
+    mp.expect(r"Got COMMAND_ACK: DO_FLIGHTTERMINATION: ACCEPTED", 5, since)
+    mp.expect(r"AP: TERMINATE: operator", 5, since)
+    mp.expect(r"AP: mode TERMINATED", 5, since)
+    # Ground truth: motors off, the vehicle falls the 4 m within 3 s (0.9 s in a vacuum; the
+    # vertical drag and the rotors' spin-down slow it), faster than any controlled landing
+    # (< 0.5 m/s) and no faster than the terminal speed m·g/Fp_z its drag allows (2.45 m/s; the
+    # text rounds to 0.01).
+    with open(ROOT / "config" / "pelican.toml", "rb") as f:
+        veh = tomllib.load(f)
+    terminal = veh["mass_kg"] * 9.81 / veh["translational_drag_n_s_m"][2]
+    text = gcs.wait_text("touchdown", 3, comp=bm.SITL)
+    speed = float(re.search(r"touchdown ([0-9.]+) m/s", text).group(1))
+    assert 1.0 < speed <= terminal + 0.005, f"fell with the motors off: {text}, terminal {terminal:.2f}"
+
+
+def test_land_in_emergency_replans_over_udp(rig):
+    """Real time (twice as fast): motor 2 off at the sitl, the daemon flies a birotor landing; a
+    land command in the emergency re-plans from where the vehicle is, and the final ACK comes
+    at touchdown."""
+    rig.start(sitl=["--scenario", HOVER, "--speed", "2"])
+    gcs = rig.gcs
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, 30)
+    gcs.wait_for(lambda: gcs.t is not None and gcs.t > 1.0, 30, "hover")
+    assert gcs.inject_motor(2, "off") == ACCEPTED
+    gcs.wait_mode(bm.EMERGENCY, 10)
+    plans = len([t for t in gcs.texts if "landing at" in t[3]])
+    assert plans == 1
+    ack = gcs.command_long(bm.DAEMON, bm.mavlink.MAV_CMD_NAV_LAND, [], tries=1)
+    assert ack.result == IN_PROGRESS
+    assert (ack.target_system, ack.target_component) == (bm.GCS_SYSTEM, bm.GCS_COMPONENT)
+    gcs.wait_text("land: re-planned from here", 5, comp=bm.DAEMON)
+    gcs.wait_for(lambda: len([t for t in gcs.texts if "landing at" in t[3]]) == 2, 5,
+                 "a second plan")
+    gcs.wait_mode(bm.LANDED, 60)
+    gcs.wait_for(lambda: any(c == bm.DAEMON and a.command == bm.mavlink.MAV_CMD_NAV_LAND
+                             and a.result == ACCEPTED for c, a in gcs.acks), 5, "the final ACK")
+    text = gcs.wait_text("touchdown", 5, comp=bm.SITL)
+    assert float(re.search(r"touchdown ([0-9.]+) m/s", text).group(1)) < 0.5
+
+
+def param_value(gcs, name, timeout=3.0):
+    got = []
+    gcs.listeners.append(lambda m, c: got.append(m) if m.get_type() == "PARAM_VALUE"
+                         and c == bm.DAEMON and m.param_id == name else None)
+    return lambda: gcs.wait_for(lambda: got[-1] if got else None, timeout, f"PARAM_VALUE {name}")
+
+
+def test_a_parameter_survives_a_daemon_restart(rig, tmp_path):
+    params = tmp_path / "daemon.params"
+    rig.start_daemon("--params", params)
+    gcs = rig.gcs
+    gcs.wait_heartbeats(components=(bm.DAEMON,))
+    wait = param_value(gcs, "LND_DESC_SPD")
+    gcs.send(bm.DAEMON, gcs.mav.param_set_encode(1, bm.DAEMON, b"LND_DESC_SPD", 0.25,
+                                                 bm.mavlink.MAV_PARAM_TYPE_REAL32))
+    assert wait().param_value == pytest.approx(0.25, abs=0)
+    gcs.wait_for(lambda: params.exists(), 3, "the parameters file")
+    rig.programs["daemon"].stop()
+    rig.start_daemon("--params", params)
+    gcs.heartbeats.clear()
+    gcs.wait_heartbeats(components=(bm.DAEMON,))
+    wait = param_value(gcs, "LND_DESC_SPD")
+    gcs.send(bm.DAEMON, gcs.mav.param_request_read_encode(1, bm.DAEMON, b"LND_DESC_SPD", -1))
+    v = wait()
+    assert v.param_value == pytest.approx(0.25, abs=0), "the same f32 after the restart"
+    assert v.param_type == bm.mavlink.MAV_PARAM_TYPE_REAL32
+
+
+def test_with_signing_only_a_signed_land_is_obeyed(rig):
+    key = bytes(range(32))
+    path = rig.use_signing_key(key)
+    rig.start(sitl=["--scenario", HOVER, "--signing-key", path],
+              daemon=["--signing-key", path])
+    gcs = rig.gcs
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, 30)
+    # Unsigned (another ground station without the key): dropped and counted, no ACK.
+    plain = bm.Gcs(f"udpout:127.0.0.1:{gcs.addresses[(1, bm.DAEMON)][1]}")
+    try:
+        plain.send(bm.DAEMON, plain.mav.command_long_encode(1, bm.DAEMON,
+                                                            bm.mavlink.MAV_CMD_NAV_LAND,
+                                                            0, 0, 0, 0, 0, 0, 0, 0))
+    finally:
+        plain.close()
+    gcs.wait_for(lambda: gcs.ints.get((bm.DAEMON, "sig_unsig"), 0) >= 1, 5, "sig_unsig")
+    assert not any(a.command == bm.mavlink.MAV_CMD_NAV_LAND for _, a in gcs.acks)
+    assert gcs.daemon_mode() == bm.NOMINAL
+    ack = gcs.command_long(bm.DAEMON, bm.mavlink.MAV_CMD_NAV_LAND, [], tries=1)
+    assert ack.result == IN_PROGRESS
+    gcs.wait_mode(bm.LANDED, 40)
