@@ -269,6 +269,39 @@ fn signing_key_files() {
     }
 }
 
+#[test]
+fn parameter_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).expect("write");
+        p.to_str().expect("utf-8 path").to_string()
+    };
+    let range = write("range.params", "BS_K_UPSILON = 1e9\n");
+    refused(&["daemon", "--params", &range], "BS_K_UPSILON out of range");
+    let unknown = write("unknown.params", "NO_SUCH = 1\n");
+    refused(
+        &["daemon", "--params", &unknown],
+        "unknown parameter `NO_SUCH`",
+    );
+    let text = write("text.params", "BR_LAW = \"pid\"\n");
+    refused(&["daemon", "--params", &text], "must be a number");
+    let integer = write("integer.params", "DET_FLAG_MASK = 2.5\n");
+    refused(&["daemon", "--params", &integer], "must be an integer");
+    // In range alone, but against the configuration's own rule (the ladder's rungs in order).
+    let rungs = write("rungs.params", "STALE_REPORT = 5.0\n");
+    refused(&["daemon", "--params", &rungs], "rungs.params");
+    refused(
+        &["daemon", "--params", "/dev/urandom"],
+        "not a regular file",
+    );
+    let f = fifo(dir.path());
+    refused(
+        &["daemon", "--params", f.to_str().expect("utf-8")],
+        "not a regular file",
+    );
+}
+
 /// `birotor demo | head`: the reader has gone before the demo prints (its read end is closed at
 /// once); the demo still ends normally, without a panic on the closed pipe (it panicked with
 /// exit status 101 before `app::say!`).

@@ -8,8 +8,9 @@ use birotor::app::wire::Wire;
 use birotor::flight::state::State;
 use birotor::link::convert::{esc_info_message, esc_status_message, odometry_from_state};
 use birotor::link::dialect::{
-    MavCmd, MavFrame, PositionTargetTypemask, COMMAND_LONG_DATA, ESC_TELEMETRY_1_TO_4_DATA,
-    LOCAL_POSITION_NED_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    MavCmd, MavFrame, MavParamType, PositionTargetTypemask, COMMAND_LONG_DATA,
+    ESC_TELEMETRY_1_TO_4_DATA, LOCAL_POSITION_NED_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use birotor::link::{Framer, LinkName, MavMessage};
 use mavlink::Message;
@@ -56,7 +57,7 @@ fn hover(t_us: u64) -> MavMessage {
 fn message(rng: &mut Rng, t_us: u64) -> MavMessage {
     let x = rng.extreme_f32();
     let extreme = rng.below(4) == 0;
-    match rng.below(9) {
+    match rng.below(11) {
         0 => {
             let mut m = hover(t_us);
             if let MavMessage::ODOMETRY(o) = &mut m {
@@ -104,6 +105,19 @@ fn message(rng: &mut Rng, t_us: u64) -> MavMessage {
             ..Default::default()
         }),
         7 => MavMessage::HEARTBEAT(Default::default()),
+        8 => MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: if extreme { x } else { 2.0 },
+            target_system: 1,
+            target_component: [0, 191, 1][rng.below(3)],
+            param_id: ["BS_K_UPSILON", "BR_LAW", "DET_FLAG_MASK", "NOPE"][rng.below(4)].into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }),
+        9 => MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: [-1, 0, 51, 52, i16::MAX][rng.below(5)],
+            target_system: 1,
+            target_component: 191,
+            param_id: "STALE_REPORT".into(),
+        }),
         _ => MavMessage::ATTITUDE_QUATERNION(Default::default()),
     }
 }
