@@ -1,6 +1,7 @@
 //! `birotor sitl`: the simulated vehicle (system 1, component 1) on MAVLink over UDP. The
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
 use super::wire::{shutdown_signal, Wire};
+use crate::config::params::{self, Apply, Kind, Param};
 use crate::link::convert::{
     attitude_from_state, esc_failure_flags, esc_info_message, esc_status_message,
     local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
@@ -9,6 +10,8 @@ use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
     COMMAND_LONG_DATA, HEARTBEAT_DATA,
 };
+use crate::link::dialect::{MavParamType, PARAM_SET_DATA};
+use crate::link::gcs::{param_name, param_value};
 use crate::link::{
     DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
 };
@@ -131,7 +134,87 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
     })
 }
 
+/// What a ground station may change in the simulated vehicle (component 1) while it flies, so
+/// that a test or a training session can script it; taken from the scenario at start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SitlParams {
+    /// The scenario's scheduled failures happen (`failures`); off holds back those not yet due
+    /// (and those that fall due while off never happen).
+    pub failures_on: bool,
+    /// Steady wind (`plant.wind.steady_m_s`, `steady_toward_deg`; gusts as configured).
+    pub wind_m_s: f64,
+    pub wind_toward_deg: f64,
+    /// The realistic plant's noises (`plant.estimate`'s noise and bias walk, `plant.esc`'s σ),
+    /// scaled: 0 none, 1 as configured. Nothing to scale on the ideal plant.
+    pub noise_scale: f64,
+}
+
+impl SitlParams {
+    pub fn of(scn: &SitlScenario) -> Self {
+        let wind = scn.plant.as_ref().and_then(|p| p.wind);
+        Self {
+            failures_on: true,
+            wind_m_s: wind.map_or(0.0, |w| w.steady_m_s),
+            wind_toward_deg: wind.map_or(0.0, |w| w.steady_toward_deg),
+            noise_scale: 1.0,
+        }
+    }
+}
+
+/// The SITL's parameters (component 1), REAL32 as the daemon's (`config::params`).
+pub static SITL_PARAMS: &[Param<SitlParams>] = &[
+    Param {
+        name: "SIM_FAIL_SCHED",
+        kind: Kind::Flag,
+        min: 0.0,
+        max: 1.0,
+        unit: "",
+        path: "failures_on",
+        doc: "1: the scenario's scheduled failures happen; 0: held back",
+        apply: Apply::Now,
+        get: |c| f64::from(u8::from(c.failures_on)),
+        set: |c, v| c.failures_on = v != 0.0,
+    },
+    Param {
+        name: "SIM_WIND_SPD",
+        kind: Kind::Real,
+        min: 0.0,
+        max: 30.0,
+        unit: "m/s",
+        path: "wind_m_s",
+        doc: "steady wind speed",
+        apply: Apply::Now,
+        get: |c| c.wind_m_s,
+        set: |c, v| c.wind_m_s = v,
+    },
+    Param {
+        name: "SIM_WIND_DIR",
+        kind: Kind::Real,
+        min: 0.0,
+        max: 360.0,
+        unit: "deg",
+        path: "wind_toward_deg",
+        doc: "direction the steady wind blows toward, clockwise from north",
+        apply: Apply::Now,
+        get: |c| c.wind_toward_deg,
+        set: |c, v| c.wind_toward_deg = v,
+    },
+    Param {
+        name: "SIM_NOISE",
+        kind: Kind::Real,
+        min: 0.0,
+        max: 10.0,
+        unit: "",
+        path: "noise_scale",
+        doc: "scale of the realistic plant's estimate and ESC noise (1: as configured)",
+        apply: Apply::Now,
+        get: |c| c.noise_scale,
+        set: |c, v| c.noise_scale = v,
+    },
+];
+
 struct Sitl {
+    params: SitlParams,
     wire: Wire,
     link: UdpLink,
     gcs: Option<UdpLink>,
@@ -172,6 +255,7 @@ pub async fn run(
     let veh = SimVehicle::new(&scn);
     let period = Duration::from_micros(veh.period_us());
     let mut s = Sitl {
+        params: SitlParams::of(&scn),
         wire,
         link,
         gcs,
@@ -333,6 +417,30 @@ impl Sitl {
                 }
             }
             MavMessage::COMMAND_LONG(c) if addressed(c) => self.command(c, from_gcs).await,
+            MavMessage::PARAM_REQUEST_LIST(r)
+                if from_gcs && ours(r.target_system, r.target_component) =>
+            {
+                for i in 0..SITL_PARAMS.len() {
+                    self.send_param(i).await;
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r)
+                if from_gcs && ours(r.target_system, r.target_component) =>
+            {
+                let i = match usize::try_from(r.param_index) {
+                    Ok(i) => (i < SITL_PARAMS.len()).then_some(i),
+                    Err(_) => param_name(&r.param_id)
+                        .and_then(|n| params::find(SITL_PARAMS, n))
+                        .map(|(i, _)| i),
+                };
+                match i {
+                    Some(i) => self.send_param(i).await,
+                    None => tracing::warn!("parameter {:?} unknown", param_name(&r.param_id)),
+                }
+            }
+            MavMessage::PARAM_SET(p) if from_gcs && ours(p.target_system, p.target_component) => {
+                self.param_set(p).await
+            }
             _ => {}
         }
     }
@@ -511,6 +619,99 @@ impl Sitl {
         }
     }
 
+    async fn send_param(&mut self, i: usize) {
+        let p = &SITL_PARAMS[i];
+        let m = param_value(p.name, p.wire(&self.params), i, SITL_PARAMS.len());
+        if let Some(g) = self.gcs.as_ref() {
+            self.wire.send(g, &m).await;
+        }
+    }
+
+    /// PARAM_SET: range and kind checked, applied to the running vehicle at once, and answered
+    /// with the value in force (the old one when refused, with a STATUSTEXT saying why).
+    async fn param_set(&mut self, m: &PARAM_SET_DATA) {
+        let name = param_name(&m.param_id).unwrap_or("?");
+        let Some((i, p)) = params::find(SITL_PARAMS, name) else {
+            tracing::warn!("PARAM_SET of unknown parameter {name:?}");
+            let t = format!("param {name}: unknown");
+            self.gcs_status(MavSeverity::MAV_SEVERITY_WARNING, &t).await;
+            return;
+        };
+        let v = params::from_wire(m.param_value);
+        let verdict = if m.param_type != MavParamType::MAV_PARAM_TYPE_REAL32 {
+            Err(format!("{} is REAL32", p.name))
+        } else {
+            p.check(v)
+        };
+        match verdict {
+            Ok(()) => {
+                (p.set)(&mut self.params, v);
+                self.apply_param(i);
+                tracing::info!("parameter {} = {}", p.name, crate::config::show(v));
+            }
+            Err(why) => {
+                tracing::warn!("PARAM_SET {} = {} refused: {why}", p.name, m.param_value);
+                let t = format!("refused: {why}");
+                self.gcs_status(MavSeverity::MAV_SEVERITY_WARNING, &t).await;
+            }
+        }
+        self.send_param(i).await;
+    }
+
+    /// Hand parameter `i` (of `SITL_PARAMS`) to the simulated vehicle (`SimVehicle::set_*`).
+    fn apply_param(&mut self, i: usize) {
+        let p = self.params;
+        let pm = self.scn.plant.clone().unwrap_or_default();
+        match SITL_PARAMS[i].name {
+            "SIM_FAIL_SCHED" => self.veh.set_schedule(p.failures_on),
+            "SIM_WIND_SPD" | "SIM_WIND_DIR" => self.apply_wind(&pm),
+            _ => self.apply_noise(&pm),
+        }
+    }
+
+    fn apply_wind(&mut self, pm: &crate::sim::plant_model::PlantModel) {
+        let p = self.params;
+        let wind = match pm.wind {
+            Some(w) => Some(crate::sim::wind::WindModel {
+                steady_m_s: p.wind_m_s,
+                steady_toward_deg: p.wind_toward_deg,
+                ..w
+            }),
+            None if p.wind_m_s > 0.0 => Some(crate::sim::wind::WindModel {
+                steady_m_s: p.wind_m_s,
+                steady_toward_deg: p.wind_toward_deg,
+                gust_m_s: 0.0,
+                gust_duration_s: 1.0,
+                gust_interval_s: 1.0,
+            }),
+            None => None,
+        };
+        self.veh.set_wind(wind, pm.seed);
+    }
+
+    fn apply_noise(&mut self, pm: &crate::sim::plant_model::PlantModel) {
+        let k = self.params.noise_scale;
+        let estimate = pm.estimate.map(|mut e| {
+            for c in [
+                &mut e.position,
+                &mut e.velocity,
+                &mut e.attitude_deg,
+                &mut e.body_rates,
+            ] {
+                c.noise *= k;
+                c.bias_walk *= k;
+            }
+            e
+        });
+        let esc = pm.esc.map(|mut e| {
+            e.rpm_noise_rad_s *= k;
+            e.current_noise_a *= k;
+            e
+        });
+        self.veh
+            .set_noise(estimate, esc, self.scn.rates.plant_period_s(), pm.seed);
+    }
+
     async fn heartbeat(&mut self) {
         let armed = self.veh.plant().rotor_speeds().iter().any(|w| *w > 0.0);
         let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
@@ -637,5 +838,9 @@ impl Sitl {
 
 /// A command for system 1 component 1 (0 = broadcast).
 fn addressed(c: &COMMAND_LONG_DATA) -> bool {
-    matches!(c.target_system, 0 | 1) && matches!(c.target_component, 0 | 1)
+    ours(c.target_system, c.target_component)
+}
+
+fn ours(system: u8, component: u8) -> bool {
+    matches!(system, 0 | 1) && matches!(component, 0 | 1)
 }

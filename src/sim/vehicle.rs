@@ -233,6 +233,8 @@ pub struct SimVehicle {
     dt_plant: f64,
     schedule: Vec<ScheduledFailure>,
     next: usize,
+    /// Scheduled failures taken out while a ground station has the schedule off.
+    held: Vec<ScheduledFailure>,
     /// The state stream is cut (FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL).
     pub signal_cut: bool,
     was_on_ground: bool,
@@ -290,6 +292,7 @@ impl SimVehicle {
             dt_plant: s.rates.plant_period_s(),
             schedule,
             next: 0,
+            held: Vec::new(),
             signal_cut: false,
             was_on_ground,
             flags_changed: true,
@@ -439,6 +442,43 @@ impl SimVehicle {
             }
         }
         ev
+    }
+
+    // What a ground station may change while the vehicle flies (the SITL's parameters).
+
+    /// Turn the failure schedule off (the failures not yet due are held back) or on again (those
+    /// that fell due meanwhile never happen).
+    pub fn set_schedule(&mut self, on: bool) {
+        if on {
+            let now = self.t_us;
+            let held = std::mem::take(&mut self.held);
+            self.schedule
+                .extend(held.into_iter().filter(|f| (f.t_s * 1e6) as u64 > now));
+        } else {
+            let rest = self.schedule.split_off(self.next);
+            self.held.extend(rest);
+        }
+    }
+
+    /// Replace the wind (None: still air from now on).
+    pub fn set_wind(&mut self, model: Option<crate::sim::wind::WindModel>, seed: u64) {
+        self.wind = model.map(|w| Wind::new(w, seed.wrapping_add(1)));
+        if self.wind.is_none() {
+            self.plant.set_wind(nalgebra::Vector3::zeros());
+        }
+    }
+
+    /// Replace the noise models of the estimate and of the ESC telemetry (the estimate's latency
+    /// buffer starts again).
+    pub fn set_noise(
+        &mut self,
+        estimate: Option<crate::sim::estimate::EstimateModel>,
+        esc: Option<crate::sim::esc::EscModel>,
+        dt_plant: f64,
+        seed: u64,
+    ) {
+        self.estimator = estimate.map(|m| Estimator::new(m, dt_plant, seed));
+        self.esc_noise = esc.map(|m| (m, Rng::new(seed.wrapping_add(2))));
     }
 
     /// ESC telemetry now (with the realistic plant's noise).

@@ -178,10 +178,11 @@ def test_land_in_emergency_replans_over_udp(rig):
     assert float(re.search(r"touchdown ([0-9.]+) m/s", text).group(1)) < 0.5
 
 
-def param_value(gcs, name, timeout=3.0):
+def param_value(gcs, name, timeout=3.0, comp=bm.DAEMON):
+    """Starts listening for PARAM_VALUE `name` from `comp`; returns the wait for the next one."""
     got = []
     gcs.listeners.append(lambda m, c: got.append(m) if m.get_type() == "PARAM_VALUE"
-                         and c == bm.DAEMON and m.param_id == name else None)
+                         and c == comp and m.param_id == name else None)
     return lambda: gcs.wait_for(lambda: got[-1] if got else None, timeout, f"PARAM_VALUE {name}")
 
 
@@ -228,3 +229,37 @@ def test_with_signing_only_a_signed_land_is_obeyed(rig):
     ack = gcs.command_long(bm.DAEMON, bm.mavlink.MAV_CMD_NAV_LAND, [], tries=1)
     assert ack.result == IN_PROGRESS
     gcs.wait_mode(bm.LANDED, 40)
+
+
+def test_the_sitl_parameters_script_the_vehicle(rig):
+    """The sitl's own parameters (component 1): the failure schedule held back, a refused wind."""
+    schedule = 'failures=[{t_s=4.0,motor=2,kind="off"}]'
+    rig.start(sitl=["--scenario", HOVER, "--set", schedule])
+    gcs = rig.gcs
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, 20)
+    names = []
+    gcs.listeners.append(lambda m, c: names.append(m.param_id)
+                         if m.get_type() == "PARAM_VALUE" and c == bm.SITL else None)
+    gcs.send(bm.SITL, gcs.mav.param_request_list_encode(1, bm.SITL))
+    gcs.wait_for(lambda: len(names) >= 4, 3, "the sitl's parameters")
+    assert sorted(names) == ["SIM_FAIL_SCHED", "SIM_NOISE", "SIM_WIND_DIR", "SIM_WIND_SPD"]
+    assert gcs.t < 3.0, "in time to hold the failure back"
+    wait = param_value(gcs, "SIM_FAIL_SCHED", comp=bm.SITL)
+    gcs.send(bm.SITL, gcs.mav.param_set_encode(1, bm.SITL, b"SIM_FAIL_SCHED", 0,
+                                               bm.mavlink.MAV_PARAM_TYPE_REAL32))
+    assert wait().param_value == 0
+    wait = param_value(gcs, "SIM_WIND_SPD", comp=bm.SITL)
+    gcs.send(bm.SITL, gcs.mav.param_set_encode(1, bm.SITL, b"SIM_WIND_SPD", 50,
+                                               bm.mavlink.MAV_PARAM_TYPE_REAL32))
+    assert wait().param_value == 0, "refused: the old value"
+    gcs.wait_text("refused: SIM_WIND_SPD out of range 0..30", 3, comp=bm.SITL)
+    gcs.wait_vehicle_time(5.0, 10)
+    # On again after t = 4 s: the failure that fell due meanwhile never happens.
+    wait = param_value(gcs, "SIM_FAIL_SCHED", comp=bm.SITL)
+    gcs.send(bm.SITL, gcs.mav.param_set_encode(1, bm.SITL, b"SIM_FAIL_SCHED", 1,
+                                               bm.mavlink.MAV_PARAM_TYPE_REAL32))
+    assert wait().param_value == 1
+    gcs.wait_vehicle_time(6.0, 10)
+    assert not [t for t in gcs.texts if t[1] == bm.SITL and "motor 2" in t[3]], gcs.texts
+    assert gcs.daemon_mode() == bm.NOMINAL
