@@ -263,3 +263,33 @@ def test_the_sitl_parameters_script_the_vehicle(rig):
     gcs.wait_vehicle_time(6.0, 10)
     assert not [t for t in gcs.texts if t[1] == bm.SITL and "motor 2" in t[3]], gcs.texts
     assert gcs.daemon_mode() == bm.NOMINAL
+
+
+def test_the_live_view_shows_mode_altitude_tilt_spin_and_rotors(rig):
+    """sitl/watch.py's status line over a real emergency (real time): hovering at 4 m, level,
+    four rotors turning; then motor 2 off: EMERGENCY, rotors 2 and 4 at 0, the birotor spinning
+    (the steady spin is about 7 rad/s; more than 2 rad/s within 3 s of the failure)."""
+    import io
+    import watch
+    rig.start(sitl=["--scenario", HOVER])
+    gcs = rig.gcs
+    w = watch.Watcher(gcs, out=io.StringIO())
+    gcs.listeners.append(w)
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, 20)
+    gcs.wait_for(lambda: w.attitude is not None and w.rotors is not None, 5, "attitude and rotors")
+    line = w.status()
+    m = re.search(r"NOMINAL +alt +([0-9.]+) m +tilt +([0-9.]+) deg +spin +([-+0-9.]+) rad/s +"
+                  r"rotors +(\d+) +(\d+) +(\d+) +(\d+) rad/s", line)
+    assert m, line
+    assert abs(float(m.group(1)) - 4.0) < 0.1 and float(m.group(2)) < 2.0, line
+    assert all(float(m.group(i)) > 300 for i in range(4, 8)), line
+    assert gcs.inject_motor(2, "off") == ACCEPTED
+    gcs.wait_mode(bm.EMERGENCY, 5)
+    gcs.wait_for(lambda: abs(w.attitude.yawspeed) > 2.0, 3, "the spin")
+    gcs.run_for(0.2)
+    line = w.status()
+    m = re.search(r"EMERGENCY +alt.*spin +([-+0-9.]+) rad/s +rotors +(\d+) +(\d+) +(\d+) +(\d+)",
+                  line)
+    assert m and abs(float(m.group(1))) > 2.0, line
+    assert m.group(3) == "0" and m.group(5) == "0" and float(m.group(2)) > 0, line
