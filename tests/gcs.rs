@@ -583,6 +583,21 @@ fn commands_answer_with_their_acks_and_texts() {
 }
 
 #[test]
+fn in_the_monitor_role_land_is_the_autopilots() {
+    let mut cfg = daemon_cfg();
+    cfg.supervisor.nominal = birotor::flight::supervisor::NominalRole::Monitor;
+    let mut b = Bench::new(cfg);
+    b.state();
+    let r = b.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 3]);
+    assert_eq!(acks(&r)[0].1, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(
+        texts(&r),
+        ["land refused: monitor role, the autopilot flies"]
+    );
+    assert!(!b.node.supervisor().quad_landing());
+}
+
+#[test]
 fn the_rehearsal_flies_a_birotor_landing_without_touching_the_motor() {
     let mut b = Bench::new(daemon_cfg());
     b.state();

@@ -800,9 +800,11 @@ impl Supervisor {
     /// Land now, at the current position. In NOMINAL as a quadrotor: the target descends from
     /// where the vehicle is at `landing.descent_speed_m_s` and on below the ground, and the
     /// touchdown rule ends it (LANDED, motors off). In EMERGENCY the landing is re-planned from
-    /// the next state. Anywhere else there is nothing to land.
+    /// the next state. Anywhere else there is nothing to land; in the monitor role an autopilot
+    /// flies NOMINAL, and lands it.
     pub fn land_now(&mut self) -> LandNow {
         match &mut self.phase {
+            Phase::Nominal if self.cfg.nominal == NominalRole::Monitor => LandNow::Monitoring,
             Phase::Nominal => {
                 if self.quad_landing.is_none() {
                     self.quad_landing = Some(QuadLanding::default());
@@ -922,6 +924,8 @@ pub enum LandNow {
     Replanned,
     /// Waiting, landed or terminated: nothing to do.
     NotFlying,
+    /// NOMINAL in the monitor role: the autopilot flies, and lands, the vehicle.
+    Monitoring,
 }
 
 /// The operator's quadrotor landing: where and when it started (the first step after the

@@ -982,6 +982,10 @@ impl Node {
                     let t = format!("land refused: {}", self.sup.mode().name());
                     answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_WARNING, &t);
                 }
+                LandNow::Monitoring => {
+                    let t = "land refused: monitor role, the autopilot flies";
+                    answer(self, MAV_RESULT_DENIED, MAV_SEVERITY_WARNING, t);
+                }
             },
             MavCmd::MAV_CMD_DO_FLIGHTTERMINATION => {
                 if c.param1 > 0.5 {
