@@ -311,10 +311,14 @@ fn print_summary(s: &Summary, out: &Path) {
         "  touchdown speed      {}",
         opt(s.touchdown_speed_m_s, "m/s", 2)
     );
-    say!(
-        "  max tilt             {:.1}° (after the failure)",
-        s.max_tilt_deg
-    );
+    if s.failure == "none" {
+        say!("  max tilt             n/a (no failure)");
+    } else {
+        say!(
+            "  max tilt             {:.1}° (after the failure)",
+            s.max_tilt_deg
+        );
+    }
     say!(
         "  flown                {:.1} s of vehicle time in {:.2} s of wall time",
         s.vehicle_time_s,

@@ -293,3 +293,20 @@ def test_the_live_view_shows_mode_altitude_tilt_spin_and_rotors(rig):
                   line)
     assert m and abs(float(m.group(1))) > 2.0, line
     assert m.group(3) == "0" and m.group(5) == "0" and float(m.group(2)) > 0, line
+
+
+def test_the_demo_without_a_failure_lands_on_command(rig, tmp_path):
+    """`birotor demo --realtime --failure none`: it hovers until a ground station lands it; the
+    demo then ends as landed (exit 0)."""
+    out = tmp_path / "demo"
+    demo = rig._start("demo", ["demo", "--realtime", "--failure", "none", "--duration-s", "60",
+                               "--gcs", f"udpout:127.0.0.1:{rig.gcs_port}", "--out", out])
+    gcs = rig.gcs
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, 20)
+    gcs.wait_for(lambda: gcs.t is not None and gcs.t > 1.0, 10, "hover")
+    ack = gcs.command_long(bm.DAEMON, bm.mavlink.MAV_CMD_NAV_LAND, [], tries=1)
+    assert ack.result == IN_PROGRESS
+    assert demo.wait(40) == 0, demo.output()
+    text = demo.output()
+    assert "birotor demo: no failure" in text and "final mode           LANDED" in text, text
