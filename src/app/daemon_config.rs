@@ -254,496 +254,131 @@ impl DaemonConfig {
 }
 
 /// The daemon's parameters (component 191), the one list of what a ground station may read and
-/// tune (README "Parameters"); see `config::params` for the encoding and the precedence.
+/// tune (README "Ground station"); see `config::params` for the encoding and the precedence.
+#[rustfmt::skip]
 pub static DAEMON_PARAMS: &[Param<DaemonConfig>] = &[
     // The law and what decides when it flies.
-    choice!(
-        "BR_LAW",
-        &["pid", "backstepping"],
-        OutsideEmergency,
-        "supervisor.law",
-        "the birotor law: 0 pid, 1 backstepping",
-        |c| match c.supervisor.law {
-            LawKind::Pid => 0.0,
-            LawKind::Backstepping => 1.0,
-        },
-        |c, v| c.supervisor.law = if v == 0.0 {
-            LawKind::Pid
-        } else {
-            LawKind::Backstepping
-        }
-    ),
-    real!(
-        "BR_PID_ENGAGE",
-        0.0,
-        50.0,
-        "rad/s",
-        OutsideEmergency,
+    choice!("BR_LAW", &["pid", "backstepping"], OutsideEmergency,
+        "supervisor.law", "the birotor law: 0 pid, 1 backstepping",
+        |c| match c.supervisor.law { LawKind::Pid => 0.0, LawKind::Backstepping => 1.0 },
+        |c, v| c.supervisor.law = if v == 0.0 { LawKind::Pid } else { LawKind::Backstepping }),
+    real!("BR_PID_ENGAGE", 0.0, 50.0, "rad/s", OutsideEmergency,
         "with BR_LAW pid: backstepping flies the spin-up until this spin (0 = never)",
-        supervisor.pid_engage_spin_rad_s
-    ),
-    real!(
-        "BR_TERM_TILT",
-        10.0,
-        89.0,
-        "deg",
-        OutsideEmergency,
+        supervisor.pid_engage_spin_rad_s),
+    real!("BR_TERM_TILT", 10.0, 89.0, "deg", OutsideEmergency,
         "tilt beyond which birotor flight is given up (all motors off)",
-        supervisor.terminate_tilt_deg
-    ),
-    choice!(
-        "BR_ROLE",
-        &["fly", "monitor"],
-        OnGround,
-        "supervisor.nominal",
-        "nominal flight: 0 fly the quadrotor, 1 monitor beside an autopilot",
-        |c| match c.supervisor.nominal {
-            NominalRole::Fly => 0.0,
-            NominalRole::Monitor => 1.0,
-        },
-        |c, v| c.supervisor.nominal = if v == 0.0 {
-            NominalRole::Fly
-        } else {
-            NominalRole::Monitor
-        }
-    ),
+        supervisor.terminate_tilt_deg),
+    choice!("BR_ROLE", &["fly", "monitor"], OnGround,
+        "supervisor.nominal", "nominal flight: 0 fly the quadrotor, 1 monitor beside an autopilot",
+        |c| match c.supervisor.nominal { NominalRole::Fly => 0.0, NominalRole::Monitor => 1.0 },
+        |c, v| c.supervisor.nominal = if v == 0.0 { NominalRole::Fly } else { NominalRole::Monitor }),
     // Both laws' gains.
-    real!(
-        "LAW_MAX_TILT",
-        1.0,
-        89.0,
-        "deg",
-        OutsideEmergency,
-        "largest desired tilt either law asks for",
-        laws.limits.max_tilt_deg
-    ),
-    real!(
-        "LAW_MIN_LIFT",
-        0.0,
-        0.99,
-        "",
-        OutsideEmergency,
-        "smallest thrust, as a fraction of the weight",
-        laws.limits.min_lift_fraction
-    ),
-    real!(
-        "PID_POS_KP_X",
-        0.0,
-        1e3,
-        "1/s^2",
-        OutsideEmergency,
-        "PID position gain, x",
-        laws.pid.position_kp[0]
-    ),
-    real!(
-        "PID_POS_KP_Y",
-        0.0,
-        1e3,
-        "1/s^2",
-        OutsideEmergency,
-        "PID position gain, y",
-        laws.pid.position_kp[1]
-    ),
-    real!(
-        "PID_POS_KP_Z",
-        0.0,
-        1e3,
-        "1/s^2",
-        OutsideEmergency,
-        "PID position gain, z",
-        laws.pid.position_kp[2]
-    ),
-    real!(
-        "PID_POS_KD_X",
-        0.0,
-        1e3,
-        "1/s",
-        OutsideEmergency,
-        "PID velocity gain, x",
-        laws.pid.position_kd[0]
-    ),
-    real!(
-        "PID_POS_KD_Y",
-        0.0,
-        1e3,
-        "1/s",
-        OutsideEmergency,
-        "PID velocity gain, y",
-        laws.pid.position_kd[1]
-    ),
-    real!(
-        "PID_POS_KD_Z",
-        0.0,
-        1e3,
-        "1/s",
-        OutsideEmergency,
-        "PID velocity gain, z",
-        laws.pid.position_kd[2]
-    ),
-    real!(
-        "PID_ATT_KP",
-        1e-3,
-        1e5,
-        "1/s^2",
-        OutsideEmergency,
-        "PID attitude loop, angle gain",
-        laws.pid.attitude.kp
-    ),
-    real!(
-        "PID_ATT_KD",
-        1e-3,
-        1e4,
-        "1/s",
-        OutsideEmergency,
-        "PID attitude loop, rate gain",
-        laws.pid.attitude.kd
-    ),
-    real!(
-        "PID_FLT_WN",
-        1e-3,
-        1e3,
-        "rad/s",
-        OutsideEmergency,
-        "PID desired-angle filter, natural frequency",
-        laws.pid.filter.omega_n_rad_s
-    ),
-    real!(
-        "PID_FLT_ZETA",
-        1e-3,
-        100.0,
-        "",
-        OutsideEmergency,
-        "PID desired-angle filter, damping",
-        laws.pid.filter.zeta
-    ),
-    real!(
-        "BS_K_UPSILON",
-        1e-3,
-        1e3,
-        "",
-        OutsideEmergency,
-        "backstepping k_upsilon",
-        laws.backstepping.k_upsilon
-    ),
-    real!(
-        "BS_K_ALPHA",
-        1e-3,
-        1e3,
-        "",
-        OutsideEmergency,
-        "backstepping k_alpha",
-        laws.backstepping.k_alpha
-    ),
-    real!(
-        "BS_ALT_KP",
-        1e-3,
-        1e3,
-        "1/s^2",
-        OutsideEmergency,
-        "backstepping altitude gain",
-        laws.backstepping.altitude_kp
-    ),
-    real!(
-        "BS_ALT_KD",
-        1e-3,
-        1e3,
-        "1/s",
-        OutsideEmergency,
-        "backstepping climb-rate gain",
-        laws.backstepping.altitude_kd
-    ),
-    real!(
-        "BS_ATT_KP",
-        1e-3,
-        1e5,
-        "1/s^2",
-        OutsideEmergency,
-        "backstepping attitude loop, angle gain",
-        laws.backstepping.attitude.kp
-    ),
-    real!(
-        "BS_ATT_KD",
-        1e-3,
-        1e4,
-        "1/s",
-        OutsideEmergency,
-        "backstepping attitude loop, rate gain",
-        laws.backstepping.attitude.kd
-    ),
-    real!(
-        "BS_FLT_WN",
-        1e-3,
-        1e3,
-        "rad/s",
-        OutsideEmergency,
+    real!("LAW_MAX_TILT", 1.0, 89.0, "deg", OutsideEmergency,
+        "largest desired tilt either law asks for", laws.limits.max_tilt_deg),
+    real!("LAW_MIN_LIFT", 0.0, 0.99, "", OutsideEmergency,
+        "smallest thrust, as a fraction of the weight", laws.limits.min_lift_fraction),
+    real!("PID_POS_KP_X", 0.0, 1e3, "1/s^2", OutsideEmergency, "PID position gain, x",
+        laws.pid.position_kp[0]),
+    real!("PID_POS_KP_Y", 0.0, 1e3, "1/s^2", OutsideEmergency, "PID position gain, y",
+        laws.pid.position_kp[1]),
+    real!("PID_POS_KP_Z", 0.0, 1e3, "1/s^2", OutsideEmergency, "PID position gain, z",
+        laws.pid.position_kp[2]),
+    real!("PID_POS_KD_X", 0.0, 1e3, "1/s", OutsideEmergency, "PID velocity gain, x",
+        laws.pid.position_kd[0]),
+    real!("PID_POS_KD_Y", 0.0, 1e3, "1/s", OutsideEmergency, "PID velocity gain, y",
+        laws.pid.position_kd[1]),
+    real!("PID_POS_KD_Z", 0.0, 1e3, "1/s", OutsideEmergency, "PID velocity gain, z",
+        laws.pid.position_kd[2]),
+    real!("PID_ATT_KP", 1e-3, 1e5, "1/s^2", OutsideEmergency, "PID attitude loop, angle gain",
+        laws.pid.attitude.kp),
+    real!("PID_ATT_KD", 1e-3, 1e4, "1/s", OutsideEmergency, "PID attitude loop, rate gain",
+        laws.pid.attitude.kd),
+    real!("PID_FLT_WN", 1e-3, 1e3, "rad/s", OutsideEmergency,
+        "PID desired-angle filter, natural frequency", laws.pid.filter.omega_n_rad_s),
+    real!("PID_FLT_ZETA", 1e-3, 100.0, "", OutsideEmergency,
+        "PID desired-angle filter, damping", laws.pid.filter.zeta),
+    real!("BS_K_UPSILON", 1e-3, 1e3, "", OutsideEmergency, "backstepping k_upsilon",
+        laws.backstepping.k_upsilon),
+    real!("BS_K_ALPHA", 1e-3, 1e3, "", OutsideEmergency, "backstepping k_alpha",
+        laws.backstepping.k_alpha),
+    real!("BS_ALT_KP", 1e-3, 1e3, "1/s^2", OutsideEmergency, "backstepping altitude gain",
+        laws.backstepping.altitude_kp),
+    real!("BS_ALT_KD", 1e-3, 1e3, "1/s", OutsideEmergency, "backstepping climb-rate gain",
+        laws.backstepping.altitude_kd),
+    real!("BS_ATT_KP", 1e-3, 1e5, "1/s^2", OutsideEmergency,
+        "backstepping attitude loop, angle gain", laws.backstepping.attitude.kp),
+    real!("BS_ATT_KD", 1e-3, 1e4, "1/s", OutsideEmergency,
+        "backstepping attitude loop, rate gain", laws.backstepping.attitude.kd),
+    real!("BS_FLT_WN", 1e-3, 1e3, "rad/s", OutsideEmergency,
         "backstepping desired-angle filter, natural frequency",
-        laws.backstepping.filter.omega_n_rad_s
-    ),
-    real!(
-        "BS_FLT_ZETA",
-        1e-3,
-        100.0,
-        "",
-        OutsideEmergency,
-        "backstepping desired-angle filter, damping",
-        laws.backstepping.filter.zeta
-    ),
+        laws.backstepping.filter.omega_n_rad_s),
+    real!("BS_FLT_ZETA", 1e-3, 100.0, "", OutsideEmergency,
+        "backstepping desired-angle filter, damping", laws.backstepping.filter.zeta),
     // The detector's thresholds and persistences.
-    real!(
-        "DET_MOTOR_TAU",
-        1e-3,
-        1.0,
-        "s",
-        OnGround,
-        "a healthy motor's time constant behind its command",
-        detector.motor_time_constant_s
-    ),
-    real!(
-        "DET_TLM_TIMEOUT",
-        0.01,
-        10.0,
-        "s",
-        OnGround,
-        "no ESC sample this long: telemetry lost",
-        detector.telemetry_timeout_s
-    ),
-    real!(
-        "DET_FLAG_PERS",
-        0.0,
-        1.0,
-        "s",
-        OnGround,
-        "ESC failure flag held this long: failed",
-        detector.flag.persistence_s
-    ),
-    real!(
-        "DET_FLAG_MINCMD",
-        0.0,
-        1e4,
-        "rad/s",
-        OnGround,
-        "flags ignored below this commanded speed",
-        detector.flag.min_command_rad_s
-    ),
-    int!(
-        "DET_FLAG_MASK",
-        1.0,
-        65535.0,
-        "",
-        OnGround,
-        "ESC_FAILURE_* bits that count",
-        detector.flag.mask,
-        u16
-    ),
-    real!(
-        "DET_RPM_PERS",
-        0.0,
-        1.0,
-        "s",
-        OnGround,
-        "speed collapse held this long: failed",
-        detector.rpm.persistence_s
-    ),
-    real!(
-        "DET_RPM_RATIO",
-        0.01,
-        0.99,
-        "",
-        OnGround,
-        "speed below this fraction of the expected one: collapse",
-        detector.rpm.ratio
-    ),
-    real!(
-        "DET_RPM_MINCMD",
-        1.0,
-        1e4,
-        "rad/s",
-        OnGround,
-        "speed cue only above this expected speed",
-        detector.rpm.min_command_rad_s
-    ),
-    real!(
-        "DET_CUR_PERS",
-        0.0,
-        1.0,
-        "s",
-        OnGround,
-        "current collapse held this long: propeller lost",
-        detector.current.persistence_s
-    ),
-    real!(
-        "DET_CUR_LOADFR",
-        0.01,
-        0.99,
-        "",
-        OnGround,
+    real!("DET_MOTOR_TAU", 1e-3, 1.0, "s", OnGround,
+        "a healthy motor's time constant behind its command", detector.motor_time_constant_s),
+    real!("DET_TLM_TIMEOUT", 0.01, 10.0, "s", OnGround,
+        "no ESC sample this long: telemetry lost", detector.telemetry_timeout_s),
+    real!("DET_FLAG_PERS", 0.0, 1.0, "s", OnGround,
+        "ESC failure flag held this long: failed", detector.flag.persistence_s),
+    real!("DET_FLAG_MINCMD", 0.0, 1e4, "rad/s", OnGround,
+        "flags ignored below this commanded speed", detector.flag.min_command_rad_s),
+    int!("DET_FLAG_MASK", 1.0, 65535.0, "", OnGround,
+        "ESC_FAILURE_* bits that count", detector.flag.mask, u16),
+    real!("DET_RPM_PERS", 0.0, 1.0, "s", OnGround,
+        "speed collapse held this long: failed", detector.rpm.persistence_s),
+    real!("DET_RPM_RATIO", 0.01, 0.99, "", OnGround,
+        "speed below this fraction of the expected one: collapse", detector.rpm.ratio),
+    real!("DET_RPM_MINCMD", 1.0, 1e4, "rad/s", OnGround,
+        "speed cue only above this expected speed", detector.rpm.min_command_rad_s),
+    real!("DET_CUR_PERS", 0.0, 1.0, "s", OnGround,
+        "current collapse held this long: propeller lost", detector.current.persistence_s),
+    real!("DET_CUR_LOADFR", 0.01, 0.99, "", OnGround,
         "load current below this fraction of the expected: collapse",
-        detector.current.load_fraction
-    ),
-    real!(
-        "DET_CUR_MINLOAD",
-        0.01,
-        1e3,
-        "A",
-        OnGround,
-        "current cue only above this expected load current",
-        detector.current.min_load_current_a
-    ),
+        detector.current.load_fraction),
+    real!("DET_CUR_MINLOAD", 0.01, 1e3, "A", OnGround,
+        "current cue only above this expected load current", detector.current.min_load_current_a),
     // The emergency landing plan (and the operator's quadrotor landing: its descent speed) and
     // touchdown.
-    real!(
-        "LND_MAX_HACC",
-        0.01,
-        20.0,
-        "m/s^2",
-        OutsideEmergency,
-        "landing plan: largest horizontal acceleration",
-        supervisor.landing.max_horizontal_accel_m_s2
-    ),
-    real!(
-        "LND_MAX_VSPD",
-        0.01,
-        10.0,
-        "m/s",
-        OutsideEmergency,
-        "landing plan: largest vertical speed",
-        supervisor.landing.max_vertical_speed_m_s
-    ),
-    real!(
-        "LND_APPR_HGT",
-        0.01,
-        100.0,
-        "m",
-        OutsideEmergency,
-        "landing plan: approach ends at rest this high",
-        supervisor.landing.approach_height_m
-    ),
-    real!(
-        "LND_DESC_SPD",
-        0.01,
-        5.0,
-        "m/s",
-        OutsideEmergency,
+    real!("LND_MAX_HACC", 0.01, 20.0, "m/s^2", OutsideEmergency,
+        "landing plan: largest horizontal acceleration", supervisor.landing.max_horizontal_accel_m_s2),
+    real!("LND_MAX_VSPD", 0.01, 10.0, "m/s", OutsideEmergency,
+        "landing plan: largest vertical speed", supervisor.landing.max_vertical_speed_m_s),
+    real!("LND_APPR_HGT", 0.01, 100.0, "m", OutsideEmergency,
+        "landing plan: approach ends at rest this high", supervisor.landing.approach_height_m),
+    real!("LND_DESC_SPD", 0.01, 5.0, "m/s", OutsideEmergency,
         "final descent speed (also the operator's land in NOMINAL)",
-        supervisor.landing.descent_speed_m_s
-    ),
-    real!(
-        "LND_DESC_BLEND",
-        0.01,
-        60.0,
-        "s",
-        OutsideEmergency,
-        "landing plan: blend from rest into the descent",
-        supervisor.landing.descent_blend_s
-    ),
-    real!(
-        "LND_MIN_DUR",
-        0.01,
-        600.0,
-        "s",
-        OutsideEmergency,
-        "landing plan: shortest approach",
-        supervisor.landing.min_duration_s
-    ),
-    real!(
-        "TD_MAX_VSPD",
-        0.001,
-        5.0,
-        "m/s",
-        OutsideEmergency,
-        "touchdown: vertical speed below this...",
-        supervisor.touchdown.max_vertical_speed_m_s
-    ),
-    real!(
-        "TD_HOLD",
-        0.01,
-        10.0,
-        "s",
-        OutsideEmergency,
-        "...and no descent progress for this long",
-        supervisor.touchdown.hold_s
-    ),
-    real!(
-        "TD_PROGRESS",
-        1e-4,
-        1.0,
-        "m",
-        OutsideEmergency,
-        "descent smaller than this is no progress",
-        supervisor.touchdown.progress_m
-    ),
+        supervisor.landing.descent_speed_m_s),
+    real!("LND_DESC_BLEND", 0.01, 60.0, "s", OutsideEmergency,
+        "landing plan: blend from rest into the descent", supervisor.landing.descent_blend_s),
+    real!("LND_MIN_DUR", 0.01, 600.0, "s", OutsideEmergency,
+        "landing plan: shortest approach", supervisor.landing.min_duration_s),
+    real!("TD_MAX_VSPD", 0.001, 5.0, "m/s", OutsideEmergency,
+        "touchdown: vertical speed below this...", supervisor.touchdown.max_vertical_speed_m_s),
+    real!("TD_HOLD", 0.01, 10.0, "s", OutsideEmergency,
+        "...and no descent progress for this long", supervisor.touchdown.hold_s),
+    real!("TD_PROGRESS", 1e-4, 1.0, "m", OutsideEmergency,
+        "descent smaller than this is no progress", supervisor.touchdown.progress_m),
     // The stale-state ladder and link loss.
-    real!(
-        "STALE_REPORT",
-        0.01,
-        10.0,
-        "s",
-        OutsideEmergency,
-        "no state this long: hover thrust, zero torque",
-        supervisor.stale.report_after_s
-    ),
-    real!(
-        "STALE_DESCEND",
-        0.02,
-        60.0,
-        "s",
-        OutsideEmergency,
-        "no state this long: slow descent",
-        supervisor.stale.descend_after_s
-    ),
-    real!(
-        "STALE_DESC_THR",
-        0.1,
-        1.0,
-        "",
-        OutsideEmergency,
-        "slow descent thrust, fraction of the weight",
-        supervisor.stale.descent_thrust_fraction
-    ),
-    real!(
-        "LINK_RELEASE",
-        0.01,
-        60.0,
-        "s",
-        Now,
-        "vehicle link released after this long silent",
-        link.vehicle_release_s
-    ),
+    real!("STALE_REPORT", 0.01, 10.0, "s", OutsideEmergency,
+        "no state this long: hover thrust, zero torque", supervisor.stale.report_after_s),
+    real!("STALE_DESCEND", 0.02, 60.0, "s", OutsideEmergency,
+        "no state this long: slow descent", supervisor.stale.descend_after_s),
+    real!("STALE_DESC_THR", 0.1, 1.0, "", OutsideEmergency,
+        "slow descent thrust, fraction of the weight", supervisor.stale.descent_thrust_fraction),
+    real!("LINK_RELEASE", 0.01, 60.0, "s", Now,
+        "vehicle link released after this long silent", link.vehicle_release_s),
     // Where nominal set-points may lead.
-    real!(
-        "FENCE_RADIUS",
-        1.0,
-        1e4,
-        "m",
-        Now,
-        "set-points within this of the first position",
-        geofence.radius_m
-    ),
-    real!(
-        "FENCE_ALT_MIN",
-        0.0,
-        1e4,
-        "m",
-        Now,
-        "set-points at least this high",
-        geofence.min_altitude_m
-    ),
-    real!(
-        "FENCE_ALT_MAX",
-        0.1,
-        1e4,
-        "m",
-        Now,
-        "set-points at most this high",
-        geofence.max_altitude_m
-    ),
+    real!("FENCE_RADIUS", 1.0, 1e4, "m", Now, "set-points within this of the first position",
+        geofence.radius_m),
+    real!("FENCE_ALT_MIN", 0.0, 1e4, "m", Now, "set-points at least this high",
+        geofence.min_altitude_m),
+    real!("FENCE_ALT_MAX", 0.1, 1e4, "m", Now, "set-points at most this high",
+        geofence.max_altitude_m),
     // SAFETY MONITOR (issue 9): the lead's `supervisor.safety.*` fence and heights go here, as
     // `SAFE_*` entries (OutsideEmergency), once SupervisorConfig has them.
     // The ground station's powers.
-    flag!(
-        "GCS_REHEARSAL",
-        Now,
+    flag!("GCS_REHEARSAL", Now,
         "1: obey MAV_CMD_INJECT_FAILURE to component 191 (a rehearsed failure)",
-        gcs.allow_rehearsal
-    ),
+        gcs.allow_rehearsal),
 ];
