@@ -215,6 +215,8 @@ pub static SITL_PARAMS: &[Param<SitlParams>] = &[
 
 struct Sitl {
     params: SitlParams,
+    /// Parameter requests refused or naming no parameter (logged rate-limited).
+    param_bad: u64,
     wire: Wire,
     link: UdpLink,
     gcs: Option<UdpLink>,
@@ -256,6 +258,7 @@ pub async fn run(
     let period = Duration::from_micros(veh.period_us());
     let mut s = Sitl {
         params: SitlParams::of(&scn),
+        param_bad: 0,
         wire,
         link,
         gcs,
@@ -435,7 +438,16 @@ impl Sitl {
                 };
                 match i {
                     Some(i) => self.send_param(i).await,
-                    None => tracing::warn!("parameter {:?} unknown", param_name(&r.param_id)),
+                    None => {
+                        self.param_bad += 1;
+                        if self.param_bad <= 3 || self.param_bad.is_power_of_two() {
+                            tracing::warn!(
+                                "parameter {:?} unknown ({} bad requests so far)",
+                                param_name(&r.param_id),
+                                self.param_bad
+                            );
+                        }
+                    }
                 }
             }
             MavMessage::PARAM_SET(p) if from_gcs && ours(p.target_system, p.target_component) => {
@@ -632,7 +644,13 @@ impl Sitl {
     async fn param_set(&mut self, m: &PARAM_SET_DATA) {
         let name = param_name(&m.param_id).unwrap_or("?");
         let Some((i, p)) = params::find(SITL_PARAMS, name) else {
-            tracing::warn!("PARAM_SET of unknown parameter {name:?}");
+            self.param_bad += 1;
+            if self.param_bad <= 3 || self.param_bad.is_power_of_two() {
+                tracing::warn!(
+                    "PARAM_SET of unknown parameter {name:?} ({} bad requests so far)",
+                    self.param_bad
+                );
+            }
             let t = format!("param {name}: unknown");
             self.gcs_status(MavSeverity::MAV_SEVERITY_WARNING, &t).await;
             return;
@@ -650,7 +668,15 @@ impl Sitl {
                 tracing::info!("parameter {} = {}", p.name, crate::config::show(v));
             }
             Err(why) => {
-                tracing::warn!("PARAM_SET {} = {} refused: {why}", p.name, m.param_value);
+                self.param_bad += 1;
+                if self.param_bad <= 3 || self.param_bad.is_power_of_two() {
+                    tracing::warn!(
+                        "PARAM_SET {} = {} refused: {why} ({} bad requests so far)",
+                        p.name,
+                        m.param_value,
+                        self.param_bad
+                    );
+                }
                 let t = format!("refused: {why}");
                 self.gcs_status(MavSeverity::MAV_SEVERITY_WARNING, &t).await;
             }
