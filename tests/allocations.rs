@@ -87,7 +87,7 @@ fn no_heap_allocation_per_control_tick() {
     count(2.0);
     for (short, long, mode) in [
         (2.0, 4.5, "NOMINAL"),
-        (10.0, 20.0, "EMERGENCY"),
+        (8.0, 12.0, "EMERGENCY"),
         (30.0, 60.0, "LANDED"),
     ] {
         let (a, ma) = count(short);

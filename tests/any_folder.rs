@@ -206,7 +206,17 @@ fn a_file_on_disk_wins_and_includes_beside_it() {
         &["config", "show", "--set", "supervisor.law=\"pid\""],
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    std::fs::write(dir.path().join("config/daemon.toml"), stdout(&o)).unwrap();
+    // ...and without the primary-axis landing, so that the PID flies it after the recovery.
+    let mut t: toml::Table = stdout(&o).parse().unwrap();
+    t["supervisor"]["recovery"]
+        .as_table_mut()
+        .unwrap()
+        .remove("landing");
+    std::fs::write(
+        dir.path().join("config/daemon.toml"),
+        toml::to_string(&t).unwrap(),
+    )
+    .unwrap();
     let o = birotor(dir.path(), &["config", "show"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let t: toml::Table = stdout(&o).parse().unwrap();

@@ -198,9 +198,10 @@ fn tilted(f: &Flight, deg: f64) -> State {
 }
 
 #[test]
-fn a_tilt_past_60_degrees_terminates_and_59_does_not() {
+fn a_tilt_past_the_limit_terminates_and_just_under_does_not() {
     let cfg = config(&[]);
-    for (deg, terminates) in [(59.0, false), (61.0, true)] {
+    let limit = cfg.supervisor.terminate_tilt_deg;
+    for (deg, terminates) in [(limit - 1.0, false), (limit + 1.0, true)] {
         let mut f = Flight::new(&cfg, hover_start(4.0, Vector3::zeros()));
         f.run_until(5.0);
         f.fail(2, MotorHealth::Off);
@@ -403,7 +404,9 @@ fn the_emergency_plan_starts_with_drag_and_ends_where_drag_stops_the_vehicle() {
     assert!(stopped.velocity.norm() < 1e-12);
     // Then down to 0.5 m above the ground and a 0.3 m/s descent.
     assert!(matches!(traj.tail(), Tail::Ramp(r) if (r.z - 0.3).abs() < 1e-12));
-    let approach = traj.segments()[1].eval(traj.segments()[1].end_s());
+    // (The cruise descent's legs in between: blend, cruise, blend; the last ends there.)
+    let last = traj.segments().len() - 2;
+    let approach = traj.segments()[last].eval(traj.segments()[last].end_s());
     assert!((approach.position.z + limits.approach_height_m).abs() < 1e-9);
 }
 

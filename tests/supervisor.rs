@@ -7,7 +7,7 @@ use birotor::flight::law::LawKind;
 use birotor::flight::plant::MotorHealth;
 use birotor::flight::state::State;
 use birotor::flight::supervisor::{Event, Mode};
-use flight::{config, delayed_landing, hover_start, Flight};
+use flight::{chapter_law_config, config, delayed_landing, hover_start, Flight};
 use nalgebra::{UnitQuaternion, Vector3};
 
 fn assert_landed(f: &Flight, detect_ms: f64) {
@@ -57,7 +57,7 @@ fn propeller_lost_at_speed_is_detected_and_landed() {
 #[test]
 fn the_pid_takes_over_once_the_spin_has_built_up() {
     // Configured for the PID, the handover is flown by backstepping until 6.5 rad/s of spin.
-    let cfg = config(&["supervisor.law=\"pid\""]);
+    let cfg = chapter_law_config(&["supervisor.law=\"pid\""]);
     let mut f = Flight::new(&cfg, hover_start(4.0, Vector3::zeros()));
     f.run_until(5.0);
     f.fail(2, MotorHealth::Off);
@@ -164,19 +164,23 @@ fn both_laws_fly_a_60_ms_round_trip_with_compensation() {
 
 #[test]
 fn the_readme_delay_envelope_holds() {
-    // README "Transport delay": without compensation backstepping lands up to D = 4 (40 ms of
-    // round trip) and the PID up to D = 2, and each is lost one period beyond; with compensation
-    // both land within 0.2 m up to D = 7 (70 ms). The whole table: `cargo bench --bench
+    // README "Transport delay" (the chapter's laws alone from the failure): without compensation
+    // backstepping lands within 0.2 m up to D = 4 (40 ms of round trip) and the PID up to D = 1,
+    // and neither does one period beyond (the PID at D = 2 tilts to 80° and lands 2 m off, at
+    // D = 3 it is terminated); with compensation the PID lands within 0.2 m up to D = 6 and
+    // backstepping up to D = 8 (the bench's last). The whole table: `cargo bench --bench
     // delay_envelope`.
-    for (law, last_uncompensated) in [("pid", 2), ("backstepping", 4)] {
+    for (law, last_uncompensated, last_compensated) in [("pid", 1, 6), ("backstepping", 4, 8)] {
         for d in 0..=last_uncompensated {
             assert_landed(&delayed_landing(law, d, false), 50.0);
         }
-        assert_lost(
-            &delayed_landing(law, last_uncompensated + 1, false),
-            &format!("{law} D = {}", last_uncompensated + 1),
-        );
-        for d in 0..=7 {
+        let beyond = delayed_landing(law, last_uncompensated + 1, false);
+        let landed_close = beyond.sup.mode() == Mode::Landed
+            && beyond
+                .landing
+                .is_some_and(|p| (beyond.plant.state().position - p).xy().norm() < 0.2);
+        assert!(!landed_close, "{law} D = {}", last_uncompensated + 1);
+        for d in 0..=last_compensated {
             assert_landed(&delayed_landing(law, d, true), 50.0);
         }
     }

@@ -101,6 +101,15 @@ pub fn config(sets: &[&str]) -> DaemonConfig {
     DaemonConfig::load(Path::new("config/daemon.toml"), &sets).expect("daemon.toml")
 }
 
+/// The daemon's configuration with the chapter's law flying from the failure on: no recovery and
+/// no safety monitor (issue 9), as the README's delay envelope and hand-over figures measure it.
+pub fn chapter_law_config(sets: &[&str]) -> DaemonConfig {
+    let mut cfg = config(sets);
+    cfg.supervisor.recovery = None;
+    cfg.supervisor.safety = None;
+    cfg
+}
+
 pub fn hover_start(altitude: f64, velocity: Vector3<f64>) -> State {
     State {
         position: Vector3::new(0.0, 0.0, -altitude),
@@ -218,7 +227,7 @@ pub fn delayed_landing(law: &str, delay_periods: usize, compensate: bool) -> Fli
     } else {
         0.0
     };
-    let cfg = config(&[
+    let cfg = chapter_law_config(&[
         &format!("supervisor.law=\"{law}\""),
         &format!("supervisor.delay_compensation_ms={comp}"),
     ]);
