@@ -98,7 +98,7 @@ def test_mavproxy_lists_sets_and_lands(operator):
     assert n > 40
     since = mp.command("param show BR_*")
     mp.expect(r"BR_LAW +1\.0$", 5, since)  # backstepping
-    mp.expect(r"BR_TERM_TILT +60\.0$", 5, since)
+    mp.expect(r"BR_TERM_TILT +80\.0$", 5, since)  # config/daemon.toml terminate_tilt_deg
     # A set: MAVProxy retries until the PARAM_VALUE echoes the new value.
     mp.command("param set BS_K_UPSILON 2.5")
     mp.read(2.0)
