@@ -23,6 +23,23 @@ macro_rules! real {
         }
     };
 }
+/// A real parameter of the optional `supervisor.safety` table: 0 without it, and a set then
+/// changes nothing (the table is not created by a parameter).
+macro_rules! safe {
+    ($name:literal, $lo:expr, $hi:expr, $unit:literal, $doc:literal, $f:ident) => {
+        Param {
+            name: $name, kind: Kind::Real, min: $lo, max: $hi, unit: $unit,
+            path: concat!("supervisor.safety.", stringify!($f)), doc: $doc,
+            apply: OutsideEmergency,
+            get: |c| c.supervisor.safety.map_or(0.0, |s| s.$f),
+            set: |c, v| {
+                if let Some(s) = c.supervisor.safety.as_mut() {
+                    s.$f = v;
+                }
+            },
+        }
+    };
+}
 /// An integer parameter for an integer field of type `$t`.
 macro_rules! int {
     ($name:literal, $lo:expr, $hi:expr, $unit:literal, $apply:ident, $doc:literal, $($f:ident).+, $t:ty) => {
@@ -375,8 +392,20 @@ pub static DAEMON_PARAMS: &[Param<DaemonConfig>] = &[
         geofence.min_altitude_m),
     real!("FENCE_ALT_MAX", 0.1, 1e4, "m", Now, "set-points at most this high",
         geofence.max_altitude_m),
-    // SAFETY MONITOR (issue 9): the lead's `supervisor.safety.*` fence and heights go here, as
-    // `SAFE_*` entries (OutsideEmergency), once SupervisorConfig has them.
+    // The safety monitor (issue 9); without a `[supervisor.safety]` table they read 0 and a set
+    // is refused by its range.
+    safe!("SAFE_CEILING", 0.1, 100.0, "m",
+        "safety: highest rise above the failure altitude", ceiling_m),
+    safe!("SAFE_FENCE", 1.0, 1e4, "m",
+        "safety: motors off this far from the failure point", fence_radius_m),
+    safe!("SAFE_PERSIST", 0.01, 60.0, "s",
+        "safety: a sign of non-convergence lasting this steps down", persistence_s),
+    safe!("SAFE_TRACK_ERR", 0.1, 1e3, "m",
+        "safety: horizontal tracking error counted as diverging", tracking_error_m),
+    safe!("SAFE_RISE_SPD", 0.0, 10.0, "m/s",
+        "safety: a climb faster than this counts as rising", rising_speed_m_s),
+    safe!("SAFE_DESC_SPD", 0.05, 5.0, "m/s",
+        "safety: the fallback descent's speed", descent_speed_m_s),
     // The ground station's powers.
     flag!("GCS_REHEARSAL", Now,
         "1: obey MAV_CMD_INJECT_FAILURE to component 191 (a rehearsed failure)",
