@@ -31,7 +31,8 @@ pub struct DaemonArgs {
     /// Mark actuator commands as lockstep (the plant waits for each).
     #[arg(long)]
     pub lockstep: bool,
-    /// The birotor law (overrides `supervisor.law`).
+    /// Hand over to this chapter law after the recovery (overrides `supervisor.law`; without it
+    /// the recovery also flies the landing, primary-axis, when the configuration says so).
     #[arg(long)]
     pub law: Option<LawKind>,
     /// Write every frame sent and received to this tlog.
@@ -70,6 +71,10 @@ pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
         DaemonConfig::load_with_params(&a.config, a.params.as_deref(), &a.sets)?;
     if let Some(l) = a.law {
         cfg.supervisor.law = l;
+        // As in the demo: the chapter's law flies the landing, the recovery hands over to it.
+        if let Some(r) = cfg.supervisor.recovery.as_mut() {
+            r.landing = None;
+        }
     }
     let vehicle: Endpoint = match a.vehicle {
         Some(e) => e,
