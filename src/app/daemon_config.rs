@@ -28,8 +28,13 @@ macro_rules! real {
 macro_rules! safe {
     ($name:literal, $lo:expr, $hi:expr, $unit:literal, $doc:literal, $f:ident) => {
         Param {
-            name: $name, kind: Kind::Real, min: $lo, max: $hi, unit: $unit,
-            path: concat!("supervisor.safety.", stringify!($f)), doc: $doc,
+            name: $name,
+            kind: Kind::Real,
+            min: $lo,
+            max: $hi,
+            unit: $unit,
+            path: concat!("supervisor.safety.", stringify!($f)),
+            doc: $doc,
             apply: OutsideEmergency,
             get: |c| c.supervisor.safety.map_or(0.0, |s| s.$f),
             set: |c, v| {

@@ -462,7 +462,6 @@ mod tests {
                 max_tilt = max_tilt.max(plant.state().tilt());
             }
             let s = plant.state();
-            eprintln!("motor {failed}: ready {ready_at:?} max tilt {:.1} final tilt {:.2} spin {:.2} z {:.2}", max_tilt.to_degrees(), s.tilt().to_degrees(), s.body_rates.z, s.position.z);
             assert!(ready_at.is_some(), "motor {failed}: never ready");
             assert!(
                 s.tilt() < 10f64.to_radians(),

@@ -248,3 +248,55 @@ pub fn invert_quad(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> PairSpeeds {
     }
     PairSpeeds { speeds, saturated }
 }
+
+#[cfg(test)]
+mod allocation_tests {
+    use super::*;
+
+    fn vehicle() -> Vehicle {
+        crate::config::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/pelican.toml"
+        )))
+        .expect("pelican.toml")
+    }
+
+    const LIMITS: CollectiveLimits = CollectiveLimits {
+        floor_fraction: 0.3,
+        ceiling_fraction: 1.6,
+    };
+
+    #[test]
+    fn within_the_limits_it_is_the_plain_inverse() {
+        let v = vehicle();
+        let (p, u, tau) = allocate_pair(&v, Pair::Pitch13, 12.0, 0.4, &LIMITS);
+        assert_eq!(p, invert_pair(&v, Pair::Pitch13, 12.0, 0.4));
+        assert_eq!((u, tau), (12.0, 0.4));
+        assert!(!p.saturated);
+    }
+
+    #[test]
+    fn the_torque_comes_first_and_the_collective_gives() {
+        let v = vehicle();
+        let w = v.weight_n();
+        // Full thrust asked with a large torque: the collective stops at the ceiling and the
+        // torque is met in full (|τ|/l = 10 N ≤ 1.6 W = 19.6 N).
+        let (p, u, tau) = allocate_pair(&v, Pair::Roll24, 3.0 * w, -2.1, &LIMITS);
+        assert!((u - 1.6 * w).abs() < 1e-9, "{u}");
+        assert_eq!(tau, -2.1);
+        assert!(p.saturated);
+        let (thrust, torque) = wrench(&v, &p.speeds, &[true; 4]);
+        assert!((thrust - u).abs() < 1e-9 && (torque.x - tau).abs() < 1e-9);
+        // A torque beyond what any collective allows is clipped to l·min(T_max, ceiling), and the
+        // collective rises to carry it: one motor at zero.
+        let (p, u, tau) = allocate_pair(&v, Pair::Pitch13, 0.5 * w, 10.0, &LIMITS);
+        let tmax = v.thrust_coefficient_n_s2 * v.max_rotor_speed_rad_s.powi(2);
+        let d = tmax.min(1.6 * w);
+        assert!((tau - d * v.arm_length_m).abs() < 1e-9, "{tau}");
+        assert!((u - d).abs() < 1e-9, "{u}");
+        assert!(p.speeds[0] < 1e-6, "motor 1 off: {:?}", p.speeds);
+        // Too little collective for lift: raised to the floor.
+        let (_, u, _) = allocate_pair(&v, Pair::Pitch13, 0.0, 0.0, &LIMITS);
+        assert!((u - 0.3 * w).abs() < 1e-9);
+    }
+}

@@ -887,9 +887,8 @@ impl Supervisor {
                 }
             }
             Stage::Primary { recovery, plan } => {
-                let r = match self.follow(plan, time_us, state, measured, ev) {
-                    Ok(r) => r,
-                    Err(landed) => return (landed, Command::OFF),
+                let Some(r) = self.follow(plan, time_us, state, measured, ev) else {
+                    return (Phase::Landed, Command::OFF);
                 };
                 let out = recovery.track(state, &r);
                 self.reference = Some(r.position);
@@ -905,9 +904,8 @@ impl Supervisor {
                 handover,
                 plan,
             } => {
-                let r = match self.follow(plan, time_us, state, measured, ev) {
-                    Ok(r) => r,
-                    Err(landed) => return (landed, Command::OFF),
+                let Some(r) = self.follow(plan, time_us, state, measured, ev) else {
+                    return (Phase::Landed, Command::OFF);
                 };
                 if *handover && state.body_rates.z.abs() >= self.cfg.pid_engage_spin_rad_s {
                     *handover = false;
@@ -939,7 +937,7 @@ impl Supervisor {
     }
 
     /// The landing plan's reference for this step (the plan made now if there is none yet), or
-    /// `Landed` once its final descent has touched down.
+    /// None once its final descent has touched down (LANDED).
     fn follow(
         &mut self,
         plan: &mut Option<LandingPlan>,
@@ -947,7 +945,7 @@ impl Supervisor {
         state: &State,
         measured: Option<&State>,
         ev: &mut Events,
-    ) -> Result<Reference, Phase> {
+    ) -> Option<Reference> {
         let plan = plan.get_or_insert_with(|| {
             let drag = Vector3::from(self.vehicle.translational_drag_n_s_m) / self.vehicle.mass_kg;
             let trajectory = emergency_landing(
@@ -981,9 +979,9 @@ impl Supervisor {
         if descending && measured.is_some_and(|m| touched_down(td, &mut plan.progress, time_us, m))
         {
             ev.push(Event::Touchdown);
-            return Err(Phase::Landed);
+            return None;
         }
-        Ok(r)
+        Some(r)
     }
 
     /// What to send while no fresh state has come for `stale_s` of wall time: hover thrust with
