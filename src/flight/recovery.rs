@@ -388,17 +388,12 @@ mod tests {
         .expect("pelican.toml")
     }
 
+    /// `config/daemon.toml`'s recovery.
     fn cfg() -> RecoveryConfig {
         RecoveryConfig {
-            tilt_weight: std::env::var("TW")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(100.0),
-            rate_weight: std::env::var("RW")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(1.0),
-            torque_weight: std::env::var("UW")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(4.0),
+            tilt_weight: 100.0,
+            rate_weight: 1.0,
+            torque_weight: 4.0,
             motor_time_constant_s: 0.03,
             spin_max_rad_s: 16.0,
             spin_step_rad_s: 0.5,
@@ -406,9 +401,7 @@ mod tests {
             vertical_gain_1_s: 2.0,
             vertical_integral_1_s2: 1.0,
             min_cos_tilt: 0.5,
-            spin_up_fraction: std::env::var("SU")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(0.0),
+            spin_up_fraction: 1.0,
             handover: Handover {
                 max_tilt_deg: 15.0,
                 max_rate_rad_s: 1.0,
@@ -422,9 +415,7 @@ mod tests {
     fn limits() -> CollectiveLimits {
         CollectiveLimits {
             floor_fraction: 0.3,
-            ceiling_fraction: std::env::var("CEIL")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(1.5),
+            ceiling_fraction: 1.6,
         }
     }
 
