@@ -257,7 +257,9 @@ pub fn emergency_landing(
     };
     // A start already faster vertically than the limit (a vehicle still sinking from its
     // recovery) bounds the plan by its own speed: no duration could meet the limit otherwise.
-    let max_vz = limits.max_vertical_speed_m_s.max(velocity.z.abs());
+    // (5 % above it: the segment starts exactly at that speed, and a rounding above it would fail
+    // every duration, leaving a plan hundreds of seconds long.)
+    let max_vz = limits.max_vertical_speed_m_s.max(velocity.z.abs() * 1.05);
     let within = |seg: &Segment| {
         (0..=200).all(|k| {
             let b = seg.eval(seg.start_s + seg.duration_s * k as f64 / 200.0);
@@ -490,5 +492,43 @@ mod tests {
         let late = e.eval(e.end_s() + 2.0);
         assert!((late.velocity.z - 0.3).abs() < 1e-12);
         assert!((late.position.z - (e.end().position.z + 0.6)).abs() < 1e-9);
+    }
+}
+#[cfg(test)]
+mod realistic_starts {
+    use super::*;
+
+    /// A vehicle still sinking a little faster than the limit when the plan is made (seen in the
+    /// campaign, seed 424242 run 123): the stop must stay a few seconds, not run for minutes.
+    #[test]
+    fn a_start_at_the_vertical_limit_plans_a_short_stop() {
+        let limits = LandingLimits {
+            max_horizontal_accel_m_s2: 2.0,
+            max_vertical_speed_m_s: 0.7,
+            approach_height_m: 0.5,
+            descent_speed_m_s: 0.3,
+            descent_blend_s: 1.0,
+            min_duration_s: 3.0,
+            stop_vertical_accel_m_s2: Some(2.0),
+            cruise: true,
+        };
+        let k = Vector3::new(1.0, 1.0, 4.0);
+        for vz in (0..600).map(|i| 0.5 + i as f64 * 0.001) {
+            let t = emergency_landing(
+                0.0,
+                Vector3::new(-20.23, 27.17, -6.57),
+                Vector3::new(-0.66, -0.10, vz),
+                0.0,
+                k,
+                &limits,
+                true,
+            );
+            let stop = &t.segments()[0];
+            assert!(
+                stop.duration_s < 10.0,
+                "vz {vz}: stop of {} s",
+                stop.duration_s
+            );
+        }
     }
 }
