@@ -66,13 +66,14 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
         for motor in 1..=4u8 {
             for failure in ["off", "prop"] {
                 let r = demo(dir.path(), law, motor, failure);
-                // README: "detection 40 ms (off) or 110 ms (propeller)". Detection is judged once
-                // per 10 ms control period in vehicle time, so the figure is exact in lockstep.
-                let want = if failure == "off" { 40.0 } else { 110.0 };
-                assert_eq!(r.detection_ms, want, "{r:?}");
-                // README: "landing error 0.009–0.035 m" (figures rounded to the millimetre).
+                // README: "detection 10 ms" for both: the motion cue sees the full loss (the
+                // ideal plant's rotors stop at once) in the first 10 ms interval after it.
+                // Detection is judged once per control period in vehicle time, so the figure is
+                // exact in lockstep.
+                assert_eq!(r.detection_ms, 10.0, "{r:?}");
+                // README: "landing error 0.002–0.003 m" (figures rounded to the millimetre).
                 assert!(
-                    (0.0085..0.0355).contains(&r.landing_error_m),
+                    (0.0015..0.0035).contains(&r.landing_error_m),
                     "landing error: {r:?}"
                 );
                 // The touchdown bound every landing test uses.
@@ -109,10 +110,10 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
 #[test]
 fn the_largest_wire_delays_of_the_readme() {
     // README "Speed": the largest delay each way that still lands within 0.2 m over the wire
-    // (lockstep, compensated, 5 ms steps): PID 25 ms, backstepping 30 ms. So those land within
-    // 0.2 m and 5 ms more does not (`cargo bench --bench wire` finds the same by a sweep).
+    // (lockstep, compensated, 5 ms steps): 40 ms for both laws. So those land within 0.2 m and
+    // 5 ms more does not.
     let dir = tempfile::tempdir().unwrap();
-    for (law, largest) in [("pid", 25), ("backstepping", 30)] {
+    for (law, largest) in [("pid", 40), ("backstepping", 40)] {
         for (delay, lands) in [(largest, true), (largest + 5, false)] {
             let d = delay.to_string();
             let j = demo_summary(dir.path(), &["--law", law, "--delay-ms", &d]);

@@ -55,6 +55,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/campaign-ideal.toml"),
     ),
     file(
+        "campaign-no-esc.toml",
+        Kind::Campaign,
+        include_str!("../../config/campaign-no-esc.toml"),
+    ),
+    file(
         "campaign-nominal.toml",
         Kind::Campaign,
         include_str!("../../config/campaign-nominal.toml"),

@@ -9,9 +9,18 @@
 //!
 //! A healthy motor lags its command; the expected speed is the command passed through a first-order
 //! lag, so fast command changes do not alarm.
+//!
+//! And a fourth, without telemetry: the **motion** cue ([`motion`]), the vehicle's own rotation
+//! against the model's. Fusion: whichever cue latches a motor first reports it; the other kind
+//! confirms it (counted in `confirmed`) or names another motor (counted in `disagreed`). An ESC
+//! cue naming another motor is still reported, as any further failure is.
+pub mod motion;
+
 use super::motor::Motor;
 use super::vehicle::Vehicle;
 use crate::config::{non_negative, positive, KeyError, Validate};
+use motion::{MotionCue, MotionCueConfig};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 /// One ESC_STATUS (or ESC_TELEMETRY_1_TO_4): measured speed and current per motor.
@@ -38,6 +47,8 @@ pub enum Cause {
     Flag,
     RpmCollapse,
     CurrentCollapse,
+    /// The vehicle's rotation shows the motor's full-loss signature.
+    Motion,
 }
 
 impl Cause {
@@ -46,6 +57,7 @@ impl Cause {
             Cause::Flag => "flag",
             Cause::RpmCollapse => "rpm",
             Cause::CurrentCollapse => "current",
+            Cause::Motion => "motion",
         }
     }
 }
@@ -94,6 +106,10 @@ pub struct DetectorCounters {
     pub zeroed: u64,
     /// Transitions to `Telemetry::Lost`.
     pub dropouts: u64,
+    /// Detections the other kind of cue (ESC or motion) agreed with.
+    pub confirmed: u64,
+    /// Detections the other kind of cue contradicted by naming another motor.
+    pub disagreed: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,6 +160,9 @@ pub struct DetectorConfig {
     pub flag: FlagCue,
     pub rpm: RpmCue,
     pub current: CurrentCue,
+    /// The motion cue; absent: off.
+    #[serde(default)]
+    pub motion: Option<MotionCueConfig>,
 }
 
 fn fraction(key: &str, v: f64) -> Result<(), KeyError> {
@@ -172,6 +191,9 @@ impl Validate for DetectorConfig {
             "current.min_load_current_a",
             self.current.min_load_current_a,
         )?;
+        if let Some(m) = &self.motion {
+            m.validate().map_err(|e| e.within("motion"))?;
+        }
         for (key, p) in [
             ("flag.persistence_s", self.flag.persistence_s),
             ("rpm.persistence_s", self.rpm.persistence_s),
@@ -219,6 +241,8 @@ struct Watch {
     current: Persist,
     failed: Option<Detection>,
     reported: bool,
+    /// The other kind of cue agreed with `failed`.
+    confirmed: bool,
 }
 
 impl Watch {
@@ -260,6 +284,7 @@ pub struct Detector {
     last_flags_us: Option<u64>,
     telemetry: Telemetry,
     counters: DetectorCounters,
+    motion: Option<MotionCue>,
 }
 
 impl Detector {
@@ -277,6 +302,84 @@ impl Detector {
             last_flags_us: None,
             telemetry: Telemetry::Waiting,
             counters: DetectorCounters::default(),
+            motion: cfg.motion.as_ref().map(|m| MotionCue::new(m, vehicle)),
+        }
+    }
+
+    /// The motion cue, if configured.
+    pub fn motion_cue(&self) -> Option<&MotionCue> {
+        self.motion.as_ref()
+    }
+
+    /// A control step's measured body rates at vehicle time `time_us` (None: no measurement this
+    /// period) and the command the motors execute from then on: the motion cue. Call once per
+    /// control step while the motors are flown by these commands.
+    pub fn motion(
+        &mut self,
+        time_us: u64,
+        rates: Option<&Vector3<f64>>,
+        in_effect: &[f64; 4],
+    ) -> Option<Detection> {
+        let fired = self
+            .motion
+            .as_mut()
+            .and_then(|c| c.step(time_us, rates, in_effect));
+        if let Some(k) = fired {
+            if self.motors[k].failed.is_none() {
+                self.motors[k].failed = Some(detection(k, Cause::Motion, time_us));
+                // What the ESC cues think at this moment.
+                if self.telemetry == Telemetry::Ok {
+                    for (i, m) in self.motors.iter_mut().enumerate() {
+                        let esc = m.suspect().is_some()
+                            || m.failed.is_some_and(|d| d.cause != Cause::Motion);
+                        if !esc {
+                            continue;
+                        }
+                        if i == k {
+                            m.confirmed = true;
+                            self.counters.confirmed += 1;
+                        } else {
+                            self.counters.disagreed += 1;
+                        }
+                    }
+                }
+            }
+        }
+        self.next_unreported()
+    }
+
+    /// An ESC cue's persistence was met for motor `i`.
+    fn esc_fired(&mut self, i: usize, cause: Cause, t: u64) {
+        match self.motors[i].failed {
+            Some(d) if d.cause == Cause::Motion => {
+                if !self.motors[i].confirmed {
+                    self.motors[i].confirmed = true;
+                    self.counters.confirmed += 1;
+                }
+                return;
+            }
+            Some(_) => return,
+            None => {}
+        }
+        self.motors[i].failed = Some(detection(i, cause, t));
+        let unconfirmed_motion = self
+            .motors
+            .iter()
+            .any(|m| m.failed.is_some_and(|d| d.cause == Cause::Motion) && !m.confirmed);
+        if unconfirmed_motion {
+            self.counters.disagreed += 1;
+            return;
+        }
+        if let Some(c) = &self.motion {
+            let (leader, g) = c.leader();
+            if g >= c.confirm_fraction() * c.threshold_rad_s() {
+                if leader == i {
+                    self.motors[i].confirmed = true;
+                    self.counters.confirmed += 1;
+                } else {
+                    self.counters.disagreed += 1;
+                }
+            }
         }
     }
 
@@ -363,6 +466,7 @@ impl Detector {
         self.telemetry = Telemetry::Ok;
         let alpha = 1.0 - (-dt / self.cfg.motor_time_constant_s).exp();
         let i0 = self.vehicle.esc.no_load_current_a;
+        let mut fired = [None; 4];
         for i in 0..4 {
             if !valid[i] {
                 continue;
@@ -376,7 +480,9 @@ impl Detector {
                 None => w.clamp(0.0, cmd),
             };
             m.expected = Some(lagged);
-            if m.failed.is_some() {
+            if m.failed
+                .is_some_and(|d| d.cause != Cause::Motion || m.confirmed)
+            {
                 continue;
             }
             // The motor cannot be expected faster than either its command or the lag.
@@ -390,9 +496,14 @@ impl Detector {
             let current_low =
                 current_judged && s.current_a[i] - i0 < self.cfg.current.load_fraction * load;
             if m.rpm.update(rpm_low, t, self.rpm_us) {
-                m.failed = Some(detection(i, Cause::RpmCollapse, t));
+                fired[i] = Some(Cause::RpmCollapse);
             } else if m.current.update(current_low, t, self.current_us) {
-                m.failed = Some(detection(i, Cause::CurrentCollapse, t));
+                fired[i] = Some(Cause::CurrentCollapse);
+            }
+        }
+        for (i, f) in fired.into_iter().enumerate() {
+            if let Some(cause) = f {
+                self.esc_fired(i, cause, t);
             }
         }
         self.next_unreported()
@@ -410,6 +521,7 @@ impl Detector {
             .last_flags_us
             .is_none_or(|last| t - last > self.timeout_us);
         self.last_flags_us = Some(t);
+        let mut fired = [false; 4];
         for (i, (m, &cmd)) in self.motors.iter_mut().zip(command_rad_s).enumerate() {
             if gap {
                 m.flag = Persist::default();
@@ -418,13 +530,21 @@ impl Detector {
                 self.counters.non_finite += 1;
                 continue;
             }
-            if m.failed.is_some() {
+            // A motor the motion cue latched was asked to turn until then (it is switched off
+            // since): its ESC's flags can still confirm it.
+            let by_motion = m.failed.is_some_and(|d| d.cause == Cause::Motion) && !m.confirmed;
+            if m.failed.is_some() && !by_motion {
                 continue;
             }
-            let asked = cmd > self.cfg.flag.min_command_rad_s;
+            let asked = by_motion || cmd > self.cfg.flag.min_command_rad_s;
             let flagged = f.failure_flags[i] & self.cfg.flag.mask != 0 || !f.online[i];
             if m.flag.update(asked && flagged, t, self.flag_us) {
-                m.failed = Some(detection(i, Cause::Flag, t));
+                fired[i] = true;
+            }
+        }
+        for (i, f) in fired.into_iter().enumerate() {
+            if f {
+                self.esc_fired(i, Cause::Flag, t);
             }
         }
         self.next_unreported()
@@ -564,6 +684,71 @@ mod tests {
             }
             first
         }
+    }
+
+    impl Rig {
+        /// As `run`, with the motion cue fed the true body rates at each ESC sample; every
+        /// detection in order.
+        fn run_with_motion(&mut self, seconds: f64, with_flags: bool) -> Vec<Detection> {
+            let mut all = Vec::new();
+            for _ in 0..(seconds / PLANT_DT).round() as u64 {
+                self.plant.step(&self.cmd, PLANT_DT);
+                self.step += 1;
+                if self.step.is_multiple_of(ESC_EVERY) {
+                    let t = self.time_us();
+                    let rates = self.plant.state().body_rates;
+                    all.extend(self.det.motion(t, Some(&rates), &self.cmd));
+                    let s = self.sample();
+                    all.extend(self.det.update(&self.cmd, &s));
+                    if with_flags {
+                        all.extend(self.det.update_flags(&self.cmd, &self.flags()));
+                    }
+                }
+            }
+            all
+        }
+    }
+
+    #[test]
+    fn motion_detects_first_and_the_esc_confirms_later() {
+        // A lost propeller: the motion cue names it within two 10 ms intervals, the current cue
+        // after its 100 ms persistence only confirms (no second report).
+        let mut rig = Rig::new();
+        assert!(rig.run_with_motion(1.0, true).is_empty());
+        let t_fail = rig.time_us();
+        rig.plant.set_health(1, MotorHealth::PropLost);
+        let d = rig.run_with_motion(0.3, true);
+        assert_eq!(d.len(), 1, "{d:?}");
+        assert_eq!((d[0].motor.number(), d[0].cause), (2, Cause::Motion));
+        assert!(d[0].time_us - t_fail <= 20_000);
+        let c = rig.det.status().counters;
+        assert_eq!((c.confirmed, c.disagreed), (1, 0));
+        assert!(matches!(
+            rig.det.status().motors[1],
+            MotorState::Failed(Cause::Motion)
+        ));
+    }
+
+    #[test]
+    fn an_esc_cue_naming_another_motor_is_reported_and_counted_as_a_disagreement() {
+        let mut rig = Rig::new();
+        rig.run_with_motion(1.0, true);
+        rig.plant.set_health(0, MotorHealth::PropLost);
+        let d = rig.run_with_motion(0.02, true);
+        assert_eq!(d.iter().map(|d| d.motor.number()).collect::<Vec<_>>(), [1]);
+        // Then motor 3's ESC reports a failure (the motion cue has said motor 1).
+        let mut got = Vec::new();
+        for k in 1..=5 {
+            let f = EscFlags {
+                time_us: rig.time_us() + k * 10_000,
+                failure_flags: [0, 0, 64, 0],
+                online: [true, true, false, true],
+            };
+            got.extend(rig.det.update_flags(&rig.cmd, &f));
+        }
+        assert_eq!(got.len(), 1);
+        assert_eq!((got[0].motor.number(), got[0].cause), (3, Cause::Flag));
+        assert_eq!(rig.det.status().counters.disagreed, 1);
     }
 
     #[test]

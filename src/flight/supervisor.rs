@@ -583,6 +583,15 @@ impl Supervisor {
         if let Some(d) = self.detector.tick(time_us) {
             self.on_failure(d, ev);
         }
+        // The motion cue judges the vehicle against the commands it flies: only while this
+        // supervisor flies the quadrotor (in monitor role the autopilot's outputs are not known).
+        if matches!(self.phase, Phase::Nominal) && self.cfg.nominal == NominalRole::Fly {
+            let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+            let rates = measured.map(|m| &m.body_rates);
+            if let Some(d) = self.detector.motion(time_us, rates, &cmd) {
+                self.on_failure(d, ev);
+            }
+        }
         let t = self.detector.telemetry();
         if t != self.telemetry {
             self.telemetry = t;

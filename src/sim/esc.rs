@@ -9,6 +9,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EscModel {
+    /// Whether the ESCs send telemetry at all (plain PWM, or DShot without a telemetry wire:
+    /// false). Default true.
+    #[serde(default = "telemetry_on")]
+    pub enabled: bool,
     /// Speed and current samples (ESC_STATUS) per second, in vehicle time.
     pub rate_hz: f64,
     /// Failure and online bits (ESC_INFO) per second; also sent at once when they change.
@@ -21,10 +25,15 @@ pub struct EscModel {
     pub dropout_probability: f64,
 }
 
+fn telemetry_on() -> bool {
+    true
+}
+
 impl EscModel {
     /// Exact telemetry at `rate_hz` (the ideal plant's: what the SITL reports).
     pub fn exact(rate_hz: f64) -> Self {
         Self {
+            enabled: true,
             rate_hz,
             info_hz: rate_hz,
             rpm_noise_rad_s: 0.0,
@@ -90,6 +99,9 @@ impl Escs {
 
     /// What the ESCs send at vehicle time `t_us` (call once per control period, in order).
     pub fn poll(&mut self, t_us: u64, plant: &Plant) -> (Option<EscSample>, Option<EscFlags>) {
+        if !self.model.enabled {
+            return (None, None);
+        }
         let h = plant.health();
         let flags = [0, 1, 2, 3].map(|i| {
             if h[i] == MotorHealth::Off {
@@ -153,6 +165,7 @@ mod tests {
     fn noise_rate_and_dropouts_as_configured() {
         let p = plant();
         let m = EscModel {
+            enabled: true,
             rate_hz: 50.0,
             info_hz: 1.0,
             rpm_noise_rad_s: 5.0,

@@ -153,6 +153,8 @@ pub struct Node {
     /// The geofence's centre: the first position seen.
     origin: Option<Vector3<f64>>,
     report: DaemonReport,
+    /// Detector disagreements already reported.
+    disagreed_seen: u64,
 }
 
 /// Log the first few occurrences of a cause, then every power of two: a flood of bad input
@@ -215,6 +217,7 @@ impl Node {
             attitude: None,
             euler: None,
             origin: None,
+            disagreed_seen: 0,
             report: DaemonReport {
                 law: Some(cfg.supervisor.law),
                 ..Default::default()
@@ -769,6 +772,20 @@ impl Node {
                         ),
                     };
                     out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
+                    // Which cue saw it (the failure text has no room left for it).
+                    let by = format!(
+                        "motor {} detected by {}",
+                        detection.motor,
+                        detection.cause.name()
+                    );
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
+                    let disagreed = self.sup.detector_counters().disagreed;
+                    if disagreed > self.disagreed_seen {
+                        self.disagreed_seen = disagreed;
+                        let s = format!("detectors disagree ({disagreed} so far)");
+                        tracing::warn!("{s}");
+                        out.push(g, status_text(MavSeverity::MAV_SEVERITY_WARNING, &s));
+                    }
                     if self.report.detection.is_none() {
                         let at = self.clock.vehicle_us(detection.time_us);
                         self.report.detection = Some((detection.motor, at));
@@ -915,7 +932,7 @@ impl Node {
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
-    pub fn counter_list(&self) -> [(&'static str, u64); 34] {
+    pub fn counter_list(&self) -> [(&'static str, u64); 36] {
         let c = self.counters;
         let d = self.decode;
         let k = self.clock.counters();
@@ -955,6 +972,8 @@ impl Node {
             ("cmd_fence", c.cmd_fence),
             ("cmd_other", c.cmd_other),
             ("esc_nonfin", det.non_finite),
+            ("det_conf", det.confirmed),
+            ("det_disagr", det.disagreed),
         ]
     }
 
