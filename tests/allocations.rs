@@ -52,6 +52,7 @@ async fn fly(duration_s: f64) -> &'static str {
         tlog: None,
         record: false,
         signing_key: None,
+        esc_telemetry: true,
     };
     let dopts = DaemonOptions {
         lockstep: true,

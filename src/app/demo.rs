@@ -143,6 +143,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, LawKind)
         tlog: Some(a.out.join("sitl.tlog")),
         record: true,
         signing_key: signing_key.clone(),
+        esc_telemetry: true,
     };
     let dopts = DaemonOptions {
         lockstep,

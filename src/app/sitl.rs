@@ -53,6 +53,10 @@ pub struct SitlArgs {
     pub plant: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// Send no ESC telemetry at all (ESC_STATUS, ESC_INFO): a vehicle with plain PWM or DShot
+    /// without a telemetry wire. Also so when the plant's `esc.enabled` is false.
+    #[arg(long)]
+    pub no_esc: bool,
     /// MAVLink 2 signing key (64 hex digits in a file): sign everything, and obey (actuators,
     /// failure injection) only correctly signed frames, except unsigned ones on the links the
     /// scenario's `signing.allow_unsigned_links` names ("vehicle": the controller's link).
@@ -71,6 +75,8 @@ pub struct SitlOptions {
     pub record: bool,
     /// Sign and check every frame (policy: the scenario's `[signing]`).
     pub signing_key: Option<SigningKey>,
+    /// Send ESC telemetry (ESC_STATUS, ESC_INFO); the plant's `esc.enabled = false` overrides.
+    pub esc_telemetry: bool,
 }
 
 /// One control period of the vehicle, for the demo's report.
@@ -116,6 +122,7 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         tlog: a.tlog,
         record: false,
         signing_key,
+        esc_telemetry: !a.no_esc,
     };
     let rt = super::runtime()?;
     rt.block_on(async move {
@@ -565,13 +572,22 @@ impl Sitl {
         let (rpm, volt, amp) = (esc.speed_rad_s, esc.voltage_v, esc.current_a);
         self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s)))
             .await;
-        self.emit(
-            false,
-            MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)),
-        )
-        .await;
         let tel = self.scn.telemetry;
-        if self.veh.flags_changed || t >= self.next_esc_info_us {
+        let esc_on = self.opts.esc_telemetry
+            && self
+                .scn
+                .plant
+                .as_ref()
+                .and_then(|p| p.esc)
+                .is_none_or(|e| e.enabled);
+        if esc_on {
+            self.emit(
+                false,
+                MavMessage::ESC_STATUS(esc_status_message(t, &rpm, &volt, &amp)),
+            )
+            .await;
+        }
+        if esc_on && (self.veh.flags_changed || t >= self.next_esc_info_us) {
             self.veh.flags_changed = false;
             self.next_esc_info_us = t + (1e6 / tel.esc_info_hz) as u64;
             let info = MavMessage::ESC_INFO(esc_info_message(
@@ -592,7 +608,7 @@ impl Sitl {
             )
             .await;
         }
-        if t >= self.next_gcs_esc_us {
+        if esc_on && t >= self.next_gcs_esc_us {
             self.next_gcs_esc_us = t + (1e6 / tel.gcs_esc_hz) as u64;
             self.emit(
                 true,

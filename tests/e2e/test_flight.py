@@ -94,6 +94,52 @@ def test_flying_2m_s_motor3_prop_backstepping(rig):
     assert "motor 3" in text and "2+4" in text and "backstepping" in text, text
 
 
+def daemon_texts_of(r, what):
+    return [s["text"] for s in r["status_texts"] if s["component"] == "daemon" and what in s["text"]]
+
+
+def test_no_esc_telemetry_prop_lost_at_2m_s_is_detected_from_motion_and_landed(rig):
+    # A vehicle without ESC telemetry (plain PWM): the SITL sends no ESC_STATUS nor ESC_INFO, so
+    # only the motion cue can see the failure. A lost propeller at 2 m/s gives about 19 rad/s²
+    # about y at once (SPEC §9): the first state after it shows it, one 10 ms period later.
+    rig.start(sitl=["--scenario", HOVER, "--no-esc", *LOCKSTEP],
+              daemon=["--law", "backstepping", *LOCKSTEP])
+    r = fly_scenario.run(rig.gcs, move=(100.0, 0.0, -4.0), motor=3, kind="prop", after=0.0,
+                         at_speed=2.0, timeout=90)
+    assert r["speed_at_failure_m_s"] >= 2.0, r
+    assert 0.0 <= r["detection_latency_s"] <= 0.020, r
+    text = detection_text(r)
+    assert "motor 3" in text and "2+4" in text, text
+    assert daemon_texts_of(r, "motor 3 detected by motion"), r["status_texts"]
+    # No ESC telemetry ever arrived, so none was lost either, and nothing was taken for it.
+    assert not daemon_texts_of(r, "ESC telemetry lost"), r["status_texts"]
+    assert_landed(r)
+
+
+def test_no_esc_telemetry_on_the_realistic_plant_the_lost_prop_is_detected_from_motion(rig):
+    # The same without ESC telemetry on the realistic plant (motor lag, estimate noise and 10 ms
+    # latency, wind, mismatch). The motion cue names the motor within 50 ms (the estimate's
+    # latency, one interval, and the drift against the mismatch). The landing is not asserted:
+    # the birotor recovery from 2 m/s on this plant is issue #9's (the campaign lands ~9 %).
+    rig.start(sitl=["--scenario", HOVER, "--no-esc", "--plant", "config/realistic.toml",
+                    *LOCKSTEP],
+              daemon=["--law", "backstepping", "--set", "supervisor.delay_compensation_ms=10",
+                      *LOCKSTEP])
+    gcs = rig.gcs
+    start_hovering(gcs)
+    gcs.set_position(100.0, 0.0, -4.0)
+    gcs.wait_for(lambda: gcs.speed() >= 2.0, 30, "speed >= 2 m/s")
+    assert gcs.inject_motor(3, "prop") == ACCEPTED
+    fail_s = gcs.wait_float(bm.SITL, "fail_s", 10)
+    detect_s = gcs.wait_float(bm.DAEMON, "detect_s", 10)
+    assert 0.0 <= detect_s - fail_s <= 0.050, (fail_s, detect_s)
+    gcs.wait_for(lambda: [t for t in daemon_texts(gcs) if "detected by" in t], 10,
+                 "the daemon's detection text")
+    assert "motor 3 detected by motion" in daemon_texts(gcs), daemon_texts(gcs)
+    failed = [t for t in daemon_texts(gcs) if "failed" in t]
+    assert failed and failed[0].startswith("motor 3 failed, 1 off: 2+4"), failed
+
+
 def read_tlog_odometry(path):
     """{round(t / 10 ms): (x, y, z)} from the sitl's own ODOMETRY messages in a tlog."""
     log = bm.mavutil.mavlink_connection(str(path), dialect="common")
