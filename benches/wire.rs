@@ -84,6 +84,7 @@ fn lockstep(duration_s: f64) -> SitlOptions {
         tlog: None,
         record: false,
         signing_key: None,
+        esc_telemetry: true,
     }
 }
 
