@@ -35,6 +35,9 @@ pub struct MotionCueConfig {
     /// counts only as far as the prediction with the commands shifted that far either way
     /// also leaves it.
     pub timing_spread_periods: usize,
+    /// The believed lag is an upper bound: the residual counts only as far as motors that follow
+    /// their command at once also leave it.
+    pub instant_motors: bool,
     /// CUSUM threshold on the accumulated excess (rad/s: a rate error).
     pub threshold_rad_s: f64,
     /// A motor is judged only while its full-loss signature is at least this (rad/s²); below,
@@ -88,8 +91,9 @@ pub struct Residual {
     pub signature: [f64; 4],
 }
 
-/// How many timing hypotheses there are at most: the nominal one, one period early, one late.
-const HYPOTHESES: usize = 3;
+/// How many hypotheses there are at most: the nominal one, one period early, one late (each
+/// through the believed lag), and motors at their command at once.
+const HYPOTHESES: usize = 4;
 
 #[derive(Debug, Clone)]
 pub struct MotionCue {
@@ -239,8 +243,9 @@ impl MotionCue {
         let [nominal, before] = self.commands;
         let hyp_cmds = [nominal, command, before];
         let mut rotors = [Vector3::zeros(); HYPOTHESES];
+        rotors[3] = self.rotor(&nominal.map(|c| c * c));
         let mut nominal_w2 = [0.0; 4];
-        for h in 0..HYPOTHESES {
+        for h in 0..3 {
             let mut w = speeds[h];
             let mean = self.advance(&mut w, &hyp_cmds[h], dt);
             speeds[h] = w;
@@ -269,7 +274,16 @@ impl MotionCue {
         let other = (-w.cross(&iw) - self.drag.component_mul(&w)).component_div(i);
         let measured = (w1 - w0) / dt;
         let r = measured - other - rotors[0];
-        let n = 1 + 2 * self.cfg.timing_spread_periods.min(1);
+        let timing = if self.cfg.timing_spread_periods > 0 {
+            &rotors[..3]
+        } else {
+            &rotors[..1]
+        };
+        let instant = if self.cfg.instant_motors {
+            &rotors[3..]
+        } else {
+            &rotors[..0]
+        };
         let mut res = Residual {
             residual: r,
             ..Residual::default()
@@ -283,8 +297,9 @@ impl MotionCue {
             let (x, drift) = if mag >= self.cfg.min_signature_rad_s2 && mag > 0.0 {
                 let u = s / mag;
                 // Evidence only where every timing hypothesis sees it.
-                let x = rotors[..n]
+                let x = timing
                     .iter()
+                    .chain(instant)
                     .map(|a| (measured - other - a).dot(&u))
                     .fold(f64::INFINITY, f64::min);
                 let drift =
@@ -428,6 +443,7 @@ mod tests {
         let mut rig = Rig::new(5);
         let naive = MotionCueConfig {
             timing_spread_periods: 0,
+            instant_motors: false,
             model_uncertainty: 0.0,
             ..config()
         };
