@@ -35,9 +35,10 @@ pub struct MotionCueConfig {
     /// counts only as far as the prediction with the commands shifted that far either way
     /// also leaves it.
     pub timing_spread_periods: usize,
-    /// The believed lag is an upper bound: the residual counts only as far as motors that follow
-    /// their command at once also leave it.
-    pub instant_motors: bool,
+    /// The believed lag is known only to this factor (0 to 1): the residual counts only as far
+    /// as motors with their time constants scaled by it also leave it (0: motors that follow
+    /// their command at once; 1: no second hypothesis).
+    pub fast_motor_factor: f64,
     /// CUSUM threshold on the accumulated excess (rad/s: a rate error).
     pub threshold_rad_s: f64,
     /// A motor is judged only while its full-loss signature is at least this (rad/s²); below,
@@ -59,6 +60,7 @@ impl Validate for MotionCueConfig {
         crate::config::positive_duration("model_step_s", self.model_step_s)?;
         positive("drift_rad_s2", self.drift_rad_s2)?;
         crate::config::non_negative("model_uncertainty", self.model_uncertainty)?;
+        crate::config::in_range("fast_motor_factor", self.fast_motor_factor, 0.0, 1.0)?;
         if self.timing_spread_periods > 1 {
             return Err(KeyError::new("timing_spread_periods", "must be 0 or 1"));
         }
@@ -104,6 +106,7 @@ pub struct MotionCue {
     columns: [Vector3<f64>; 4],
     omega_max: f64,
     lag: Option<LagStep>,
+    fast_lag: Option<LagStep>,
     /// Believed rotor speeds at the last state's time, per timing hypothesis (nominal first).
     speeds: Option<[[f64; 4]; HYPOTHESES]>,
     /// Vehicle time from which the residual is judged (the end of the warm-up).
@@ -138,6 +141,7 @@ impl MotionCue {
             columns,
             omega_max: v.max_rotor_speed_rad_s,
             lag: None,
+            fast_lag: None,
             speeds: None,
             judge_from_us: None,
             commands: [[0.0; 4]; 2],
@@ -204,6 +208,38 @@ impl MotionCue {
         mean
     }
 
+    /// As `advance`, for motors faster than believed (`fast_motor_factor`).
+    fn advance_fast(&mut self, w: &mut [f64; 4], cmd: &[f64; 4], dt: f64) -> [f64; 4] {
+        let f = self.cfg.fast_motor_factor;
+        if f <= 0.0 {
+            *w = *cmd;
+            return cmd.map(|c| c * c);
+        }
+        let h = self.cfg.model_step_s;
+        let n = ((dt / h).round() as usize).clamp(1, 1000);
+        let step = dt / n as f64;
+        let m = self.cfg.motor;
+        let fast = MotorDynamics {
+            rise_time_constant_s: m.rise_time_constant_s * f,
+            fall_time_constant_s: m.fall_time_constant_s * f,
+            max_acceleration_rad_s2: m.max_acceleration_rad_s2 / f,
+        };
+        let lag = match self.fast_lag {
+            Some(l) if l.dt == step => l,
+            _ => fast.step_factors(step),
+        };
+        self.fast_lag = Some(lag);
+        let mut mean = [0.0; 4];
+        for _ in 0..n {
+            for i in 0..4 {
+                let w0 = w[i];
+                w[i] = lag.advance(w0, cmd[i], self.omega_max);
+                mean[i] += 0.5 * (w0 * w0 + w[i] * w[i]) / n as f64;
+            }
+        }
+        mean
+    }
+
     fn rotor(&self, mean_w2: &[f64; 4]) -> Vector3<f64> {
         let mut a = Vector3::zeros();
         for (col, w2) in self.columns.iter().zip(mean_w2) {
@@ -241,13 +277,16 @@ impl MotionCue {
         // state), then one period early (the measurement fresher than the compensation assumes:
         // the command just given), then one late.
         let [nominal, before] = self.commands;
-        let hyp_cmds = [nominal, command, before];
+        let hyp_cmds = [nominal, command, before, nominal];
         let mut rotors = [Vector3::zeros(); HYPOTHESES];
-        rotors[3] = self.rotor(&nominal.map(|c| c * c));
         let mut nominal_w2 = [0.0; 4];
-        for h in 0..3 {
+        for h in 0..HYPOTHESES {
             let mut w = speeds[h];
-            let mean = self.advance(&mut w, &hyp_cmds[h], dt);
+            let mean = if h == 3 {
+                self.advance_fast(&mut w, &nominal, dt)
+            } else {
+                self.advance(&mut w, &hyp_cmds[h], dt)
+            };
             speeds[h] = w;
             rotors[h] = self.rotor(&mean);
             if h == 0 {
@@ -279,7 +318,7 @@ impl MotionCue {
         } else {
             &rotors[..1]
         };
-        let instant = if self.cfg.instant_motors {
+        let instant = if self.cfg.fast_motor_factor < 1.0 {
             &rotors[3..]
         } else {
             &rotors[..0]
@@ -443,7 +482,7 @@ mod tests {
         let mut rig = Rig::new(5);
         let naive = MotionCueConfig {
             timing_spread_periods: 0,
-            instant_motors: false,
+            fast_motor_factor: 1.0,
             model_uncertainty: 0.0,
             ..config()
         };
