@@ -11,6 +11,11 @@
 //! on that direction, less a drift, detects; the motor whose statistic crosses the threshold is
 //! the one named, so the same test isolates.
 //!
+//! The model is uncertain in known ways, and the cue counts only the evidence that survives them:
+//! the drift grows with the predicted rotor acceleration (the inertia, thrust and arm mismatch),
+//! and the residual taken is the smallest over the predictions with the commands one period early
+//! and late (the estimate's latency known to a period) and with motors faster than believed.
+//!
 //! Pure: no clocks, the time comes with each sample.
 use crate::config::{positive, KeyError, Validate};
 use crate::flight::plant::{LagStep, MotorDynamics};
