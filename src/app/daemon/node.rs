@@ -181,6 +181,8 @@ pub struct Node {
     land_ack: Option<(u8, u8)>,
     /// Telemetry streams (SET_MESSAGE_INTERVAL): rates in Hz, None = off.
     streams: Streams,
+    /// Detector disagreements already reported.
+    disagreed_seen: u64,
 }
 
 /// Rates of the daemon's periodic messages; the shell's timers follow them.
@@ -275,6 +277,7 @@ impl Node {
             attitude: None,
             euler: None,
             origin: None,
+            disagreed_seen: 0,
             report: DaemonReport {
                 law: Some(cfg.supervisor.law),
                 ..Default::default()
@@ -1265,6 +1268,20 @@ impl Node {
                         ),
                     };
                     out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
+                    // Which cue saw it (the failure text has no room left for it).
+                    let by = format!(
+                        "motor {} detected by {}",
+                        detection.motor,
+                        detection.cause.name()
+                    );
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
+                    let disagreed = self.sup.detector_counters().disagreed;
+                    if disagreed > self.disagreed_seen {
+                        self.disagreed_seen = disagreed;
+                        let s = format!("detectors disagree ({disagreed} so far)");
+                        tracing::warn!("{s}");
+                        out.push(g, status_text(MavSeverity::MAV_SEVERITY_WARNING, &s));
+                    }
                     if self.report.detection.is_none() {
                         let at = self.clock.vehicle_us(detection.time_us);
                         self.report.detection = Some((detection.motor, at));
@@ -1434,7 +1451,7 @@ impl Node {
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
-    pub fn counter_list(&self) -> [(&'static str, u64); 40] {
+    pub fn counter_list(&self) -> [(&'static str, u64); 42] {
         let c = self.counters;
         let d = self.decode;
         let k = self.clock.counters();
@@ -1480,6 +1497,8 @@ impl Node {
             ("prm_unknwn", c.prm_unknown),
             ("esc_nonfin", det.non_finite),
             ("safety", c.fallbacks),
+            ("det_conf", det.confirmed),
+            ("det_disagr", det.disagreed),
         ]
     }
 
