@@ -66,14 +66,15 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
         for motor in 1..=4u8 {
             for failure in ["off", "prop"] {
                 let r = demo(dir.path(), law, motor, failure);
-                // README: "detection 40 ms (off) or 110 ms (propeller)". Detection is judged once
-                // per 10 ms control period in vehicle time, so the figure is exact in lockstep.
-                let want = if failure == "off" { 40.0 } else { 110.0 };
-                assert_eq!(r.detection_ms, want, "{r:?}");
-                // README: "landing error 3–5 mm" after the recovery hands over to the chapter's
-                // law (figures rounded to the millimetre).
+                // README: "detection 10 ms" for both: the motion cue sees the full loss (the
+                // ideal plant's rotors stop at once) in the first 10 ms interval after it.
+                // Detection is judged once per control period in vehicle time, so the figure is
+                // exact in lockstep.
+                assert_eq!(r.detection_ms, 10.0, "{r:?}");
+                // README: "landing error about 1 mm" after the recovery hands over to the
+                // chapter's law (figures rounded to the tenth of a millimetre).
                 assert!(
-                    (0.0025..0.0055).contains(&r.landing_error_m),
+                    (0.00085..0.00115).contains(&r.landing_error_m),
                     "landing error: {r:?}"
                 );
                 // The touchdown bound every landing test uses.
@@ -111,7 +112,7 @@ fn every_law_motor_and_failure_lands_with_the_readme_figures() {
 fn the_wire_delays_of_the_readme() {
     // README "Speed": with the recovery and the collective ceiling (issue 9), both chapter laws
     // and the default primary-axis landing land within 0.2 m at 60 ms each way over the wire
-    // (lockstep, compensated); measured: 11 mm (PID), 20 mm (backstepping), 5 mm (default).
+    // (lockstep, compensated); measured: 12 mm (PID), 15 mm (backstepping), 3 mm (default).
     let dir = tempfile::tempdir().unwrap();
     for law in [Some("pid"), Some("backstepping"), None] {
         let mut args = vec!["--delay-ms", "60"];

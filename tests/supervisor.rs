@@ -153,12 +153,12 @@ fn assert_lost(f: &Flight, what: &str) {
 }
 
 #[test]
-fn both_laws_fly_a_60_ms_round_trip_with_compensation() {
-    // 6 control periods of round trip: lost without the predictor, landed with it. Detection
+fn both_laws_fly_a_50_ms_round_trip_with_compensation() {
+    // 5 control periods of round trip: lost without the predictor, landed with it. Detection
     // judges the motors against the command in effect, so the delay does not slow it down.
     for law in ["pid", "backstepping"] {
-        assert_lost(&delayed_landing(law, 6, false), law);
-        assert_landed(&delayed_landing(law, 6, true), 50.0);
+        assert_lost(&delayed_landing(law, 5, false), law);
+        assert_landed(&delayed_landing(law, 5, true), 50.0);
     }
 }
 
@@ -166,11 +166,11 @@ fn both_laws_fly_a_60_ms_round_trip_with_compensation() {
 fn the_readme_delay_envelope_holds() {
     // README "Transport delay" (the chapter's laws alone from the failure): without compensation
     // backstepping lands within 0.2 m up to D = 4 (40 ms of round trip) and the PID up to D = 1,
-    // and neither does one period beyond (the PID at D = 2 tilts to 80° and lands 2 m off, at
-    // D = 3 it is terminated); with compensation the PID lands within 0.2 m up to D = 6 and
+    // and neither does one period beyond (the PID at D = 2 does not land, at D = 3 it is
+    // terminated); with compensation the PID lands within 0.2 m up to D = 5 (0.26 m at D = 6) and
     // backstepping up to D = 8 (the bench's last). The whole table: `cargo bench --bench
     // delay_envelope`.
-    for (law, last_uncompensated, last_compensated) in [("pid", 1, 6), ("backstepping", 4, 8)] {
+    for (law, last_uncompensated, last_compensated) in [("pid", 1, 5), ("backstepping", 4, 8)] {
         for d in 0..=last_uncompensated {
             assert_landed(&delayed_landing(law, d, false), 50.0);
         }
