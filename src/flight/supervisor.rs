@@ -272,6 +272,16 @@ pub struct Command {
 }
 
 impl Command {
+    /// The pair's speeds, armed and sent.
+    fn flying(p: &super::rotors::PairSpeeds) -> Command {
+        Command {
+            speeds: p.speeds,
+            armed: true,
+            send: true,
+            saturated: p.saturated,
+        }
+    }
+
     /// Every motor off, disarmed, and said so.
     pub const OFF: Command = Command {
         speeds: [0.0; 4],
@@ -869,12 +879,7 @@ impl Supervisor {
                         plan: None,
                     };
                 }
-                Command {
-                    speeds: out.speeds.speeds,
-                    armed: true,
-                    send: true,
-                    saturated: out.speeds.saturated,
-                }
+                Command::flying(&out.speeds)
             }
             Stage::Descent { recovery, progress } => {
                 let out = recovery.step(state);
@@ -888,12 +893,7 @@ impl Supervisor {
                     ev.push(Event::Touchdown);
                     return (Phase::Landed, Command::OFF);
                 }
-                Command {
-                    speeds: out.speeds.speeds,
-                    armed: true,
-                    send: true,
-                    saturated: out.speeds.saturated,
-                }
+                Command::flying(&out.speeds)
             }
             Stage::Primary { recovery, plan } => {
                 let Some(r) = self.follow(plan, time_us, state, measured, ev) else {
@@ -901,12 +901,7 @@ impl Supervisor {
                 };
                 let out = recovery.track(state, &r);
                 self.reference = Some(r.position);
-                Command {
-                    speeds: out.speeds.speeds,
-                    armed: true,
-                    send: true,
-                    saturated: out.speeds.saturated,
-                }
+                Command::flying(&out.speeds)
             }
             Stage::Law {
                 law,
