@@ -18,6 +18,7 @@ use super::vehicle::Vehicle;
 use crate::config::{in_range, non_negative, positive, positive_duration, KeyError, Validate};
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 type M5 = SMatrix<f64, 5, 5>;
 type V5 = SVector<f64, 5>;
@@ -129,6 +130,53 @@ pub struct RecoveryOutput {
     pub ready: bool,
 }
 
+/// The regulator's gains for one pair at spin k·step (signed along the pair's spin), for
+/// [gx, gy, ωx, ωy, τ]. Computed once, where the supervisor is made: the Riccati iterations take
+/// milliseconds, which the failure's control period cannot spare.
+#[derive(Debug, Clone)]
+pub struct GainSchedule {
+    pair: Pair,
+    step: f64,
+    gains: Arc<[V5]>,
+}
+
+impl GainSchedule {
+    pub fn new(cfg: &RecoveryConfig, vehicle: &Vehicle, pair: Pair, period_s: f64) -> Self {
+        let n = (cfg.spin_max_rad_s / cfg.spin_step_rad_s).ceil() as usize + 1;
+        // Each point starts its Riccati iteration from the previous point's solution.
+        let mut p = None;
+        let gains: Vec<V5> = (0..n)
+            .map(|k| {
+                let r = pair.spin_sign() * k as f64 * cfg.spin_step_rad_s;
+                let (gain, solution) = lqr_gain(cfg, vehicle, pair, r, period_s, p);
+                p = Some(solution);
+                gain
+            })
+            .collect();
+        Self {
+            pair,
+            step: cfg.spin_step_rad_s,
+            gains: gains.into(),
+        }
+    }
+
+    pub fn pair(&self) -> Pair {
+        self.pair
+    }
+
+    /// The gain at the measured spin (its component along the pair's own spin sense), linear
+    /// between the scheduled points.
+    fn at(&self, spin: f64) -> V5 {
+        let s = (spin * self.pair.spin_sign()).max(0.0) / self.step;
+        let k = (s.floor() as usize).min(self.gains.len() - 1);
+        let f = (s - k as f64).clamp(0.0, 1.0);
+        match self.gains.get(k + 1) {
+            Some(next) => self.gains[k] * (1.0 - f) + next * f,
+            None => self.gains[k],
+        }
+    }
+}
+
 /// The scheduled regulator and its small state (the believed torque in effect).
 #[derive(Debug, Clone)]
 pub struct Recovery {
@@ -137,8 +185,7 @@ pub struct Recovery {
     cfg: RecoveryConfig,
     limits: CollectiveLimits,
     period_s: f64,
-    /// Gains at spin k·step (signed along the pair's spin), for [gx, gy, ωx, ωy, τ].
-    gains: Vec<V5>,
+    gains: GainSchedule,
     torque: f64,
     inside_s: f64,
     /// Integral of the vertical-speed error (m/s² of command), bounded to ±0.3 g.
@@ -152,23 +199,16 @@ impl Recovery {
         cfg: &RecoveryConfig,
         limits: &CollectiveLimits,
         vehicle: &Vehicle,
-        pair: Pair,
+        gains: &GainSchedule,
         period_s: f64,
     ) -> Self {
-        let n = (cfg.spin_max_rad_s / cfg.spin_step_rad_s).ceil() as usize + 1;
-        let gains = (0..n)
-            .map(|k| {
-                let r = pair.spin_sign() * k as f64 * cfg.spin_step_rad_s;
-                lqr_gain(cfg, vehicle, pair, r, period_s)
-            })
-            .collect();
         Self {
-            pair,
+            pair: gains.pair(),
             vehicle: vehicle.clone(),
             cfg: *cfg,
             limits: *limits,
             period_s,
-            gains,
+            gains: gains.clone(),
             torque: 0.0,
             inside_s: 0.0,
             vertical_i: 0.0,
@@ -183,18 +223,6 @@ impl Recovery {
     /// Hold this vertical speed instead (NED, positive down): the safety monitor's descent.
     pub fn set_descent_speed(&mut self, speed_m_s: f64) {
         self.cfg.descent_speed_m_s = speed_m_s;
-    }
-
-    /// The gain at the measured spin (its component along the pair's own spin sense), linear
-    /// between the scheduled points.
-    fn gain(&self, spin: f64) -> V5 {
-        let s = (spin * self.pair.spin_sign()).max(0.0) / self.cfg.spin_step_rad_s;
-        let k = (s.floor() as usize).min(self.gains.len() - 1);
-        let f = (s - k as f64).clamp(0.0, 1.0);
-        match self.gains.get(k + 1) {
-            Some(next) => self.gains[k] * (1.0 - f) + next * f,
-            None => self.gains[k],
-        }
     }
 
     /// Whether this controller also flies the landing plan (`landing` gains set).
@@ -281,7 +309,7 @@ impl Recovery {
         let d = r.transpose() * axis;
         let w = &state.body_rates;
         let x = V5::new(d.x, d.y, w.x, w.y, self.torque);
-        let tau_cmd = -self.gain(w.z).dot(&x);
+        let tau_cmd = -self.gains.at(w.z).dot(&x);
         let v = &self.vehicle;
         // Below the laws' spin the collective is raised to spin up sooner (the yaw torque is
         // (ρc/ρu)·u): the spin is what lets the pair's one torque reach the tumble.
@@ -321,7 +349,15 @@ impl Recovery {
 /// The discrete LQR gain of the spinning body linearised about level at spin `r`:
 /// state [gx, gy, ωx, ωy, τ] with ġx = ωy·(−gz) + r·gy, ġy = −ωx·(−gz) − r·gx (gz ≈ −1), Euler's
 /// equations with rotational drag, and the torque lagging its command by the motor time constant.
-fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V5 {
+/// Returns the gain and the Riccati solution (the next point's start; `start` None: from Q).
+fn lqr_gain(
+    cfg: &RecoveryConfig,
+    v: &Vehicle,
+    pair: Pair,
+    r: f64,
+    dt: f64,
+    start: Option<M5>,
+) -> (V5, M5) {
     let [ix, iy, iz] = v.inertia_kg_m2;
     let [dx, dy, _] = v.rotational_drag_n_m_s;
     let tm = cfg.motor_time_constant_s;
@@ -357,7 +393,7 @@ fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V
     let gamma: f64 = 0.999;
     let ad = ad * gamma.sqrt();
     let bd = bd * gamma.sqrt();
-    let mut p = q;
+    let mut p = start.unwrap_or(q);
     let mut k = V5::zeros();
     for _ in 0..20_000 {
         let pb = p * bd;
@@ -371,7 +407,7 @@ fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V
             break;
         }
     }
-    k
+    (k, p)
 }
 
 #[cfg(test)]
@@ -439,7 +475,8 @@ mod tests {
                 body_rates: rates,
             };
             let mut plant = Plant::new(v.clone(), start, true);
-            let mut rec = Recovery::new(&cfg(), &limits(), &v, pair, 0.01);
+            let gains = GainSchedule::new(&cfg(), &v, pair, 0.01);
+            let mut rec = Recovery::new(&cfg(), &limits(), &v, &gains, 0.01);
             let mut max_tilt = 0.0f64;
             let mut ready_at = None;
             for k in 0..400 {

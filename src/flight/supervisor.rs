@@ -11,7 +11,7 @@ use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajector
 use super::predictor::Predictor;
 use super::quad::{QuadController, QuadGains, QuadTarget};
 use super::queue::Queue;
-use super::recovery::{Recovery, RecoveryConfig};
+use super::recovery::{GainSchedule, Recovery, RecoveryConfig};
 use super::reference::Reference;
 use super::rotors::{invert_pair, invert_quad, CollectiveLimits, Pair};
 use super::safety::{Observation, Reason, Rung, SafetyConfig, SafetyMonitor};
@@ -389,6 +389,8 @@ pub struct Supervisor {
     stale: StaleRung,
     /// The operator's landing in NOMINAL (`land_now`), once commanded.
     quad_landing: Option<QuadLanding>,
+    /// The recovery's gains for each pair (1+3, 2+4), when a recovery is configured.
+    schedules: Option<[GainSchedule; 2]>,
 }
 
 impl Supervisor {
@@ -423,6 +425,9 @@ impl Supervisor {
             flown: None,
             stale: StaleRung::Fresh,
             quad_landing: None,
+            schedules: cfg.recovery.as_ref().map(|r| {
+                [Pair::Pitch13, Pair::Roll24].map(|p| GainSchedule::new(r, vehicle, p, period_s))
+            }),
             cfg,
         }
     }
@@ -562,14 +567,8 @@ impl Supervisor {
                     law: self.cfg.law,
                     handover: handover.then_some(first),
                 });
-                let stage = match &self.cfg.recovery {
-                    Some(r) => Stage::Recovering(Recovery::new(
-                        r,
-                        &self.collective(),
-                        &self.vehicle,
-                        pair,
-                        self.period_s,
-                    )),
+                let stage = match self.recovery(pair) {
+                    Some(r) => Stage::Recovering(r),
                     None => Stage::Law {
                         law: Law::new(first, &self.laws, &self.vehicle, pair, self.period_s),
                         handover,
@@ -762,6 +761,22 @@ impl Supervisor {
         }
     }
 
+    /// A fresh recovery controller for `pair`, when one is configured.
+    fn recovery(&self, pair: Pair) -> Option<Recovery> {
+        let (cfg, [pitch, roll]) = (self.cfg.recovery.as_ref()?, self.schedules.as_ref()?);
+        let gains = match pair {
+            Pair::Pitch13 => pitch,
+            Pair::Roll24 => roll,
+        };
+        Some(Recovery::new(
+            cfg,
+            &self.collective(),
+            &self.vehicle,
+            gains,
+            self.period_s,
+        ))
+    }
+
     /// The pair's collective limits (unbounded when the laws set none).
     fn collective(&self) -> CollectiveLimits {
         self.laws.limits.collective.unwrap_or(CollectiveLimits {
@@ -821,17 +836,12 @@ impl Supervisor {
                     },
                     Rung::Descent => {
                         let speed = monitor.config().descent_speed_m_s;
-                        let mut recovery = match (&e.stage, &self.cfg.recovery) {
+                        let fresh = self.recovery(e.pair);
+                        let mut recovery = match (&e.stage, fresh) {
                             (Stage::Recovering(r), _) | (Stage::Primary { recovery: r, .. }, _) => {
                                 r.clone()
                             }
-                            (_, Some(r)) => Recovery::new(
-                                r,
-                                &self.collective(),
-                                &self.vehicle,
-                                e.pair,
-                                self.period_s,
-                            ),
+                            (_, Some(r)) => r,
                             (_, None) => {
                                 ev.push(Event::Terminated(Termination::Safety(reason)));
                                 return (Phase::Terminated, Command::OFF);
