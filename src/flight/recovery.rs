@@ -143,14 +143,10 @@ pub struct GainSchedule {
 impl GainSchedule {
     pub fn new(cfg: &RecoveryConfig, vehicle: &Vehicle, pair: Pair, period_s: f64) -> Self {
         let n = (cfg.spin_max_rad_s / cfg.spin_step_rad_s).ceil() as usize + 1;
-        // Each point starts its Riccati iteration from the previous point's solution.
-        let mut p = None;
         let gains: Vec<V5> = (0..n)
             .map(|k| {
                 let r = pair.spin_sign() * k as f64 * cfg.spin_step_rad_s;
-                let (gain, solution) = lqr_gain(cfg, vehicle, pair, r, period_s, p);
-                p = Some(solution);
-                gain
+                lqr_gain(cfg, vehicle, pair, r, period_s)
             })
             .collect();
         Self {
@@ -349,15 +345,7 @@ impl Recovery {
 /// The discrete LQR gain of the spinning body linearised about level at spin `r`:
 /// state [gx, gy, ωx, ωy, τ] with ġx = ωy·(−gz) + r·gy, ġy = −ωx·(−gz) − r·gx (gz ≈ −1), Euler's
 /// equations with rotational drag, and the torque lagging its command by the motor time constant.
-/// Returns the gain and the Riccati solution (the next point's start; `start` None: from Q).
-fn lqr_gain(
-    cfg: &RecoveryConfig,
-    v: &Vehicle,
-    pair: Pair,
-    r: f64,
-    dt: f64,
-    start: Option<M5>,
-) -> (V5, M5) {
+fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V5 {
     let [ix, iy, iz] = v.inertia_kg_m2;
     let [dx, dy, _] = v.rotational_drag_n_m_s;
     let tm = cfg.motor_time_constant_s;
@@ -389,25 +377,32 @@ fn lqr_gain(
     ));
     let rw = cfg.torque_weight;
     // Discounted slightly so that at zero spin, where the tumble axis cannot be reached, the
-    // Riccati iteration still converges (the unreachable mode is marginal).
+    // Riccati solution still exists (the unreachable mode is marginal).
     let gamma: f64 = 0.999;
     let ad = ad * gamma.sqrt();
     let bd = bd * gamma.sqrt();
-    let mut p = start.unwrap_or(q);
-    let mut k = V5::zeros();
-    for _ in 0..20_000 {
-        let pb = p * bd;
-        let denom = rw + bd.dot(&pb);
-        k = (ad.transpose() * pb) / denom;
-        let next = q + ad.transpose() * p * ad - k * pb.transpose() * ad;
-        let next = (next + next.transpose()) * 0.5;
-        let change = (next - p).abs().max();
-        p = next;
-        if change < 1e-10 * p.abs().max().max(1.0) {
+    // The structure-preserving doubling algorithm (Chu, Fan & Lin 2005): H_k converges to the
+    // Riccati solution quadratically, about 20 doublings where the plain iteration needs ~20,000
+    // (the discounted unreachable mode contracts only by γ per step).
+    let i5 = M5::identity();
+    let (mut a, mut g, mut h) = (ad, bd * bd.transpose() / rw, q);
+    for _ in 0..64 {
+        let Some(w) = (i5 + g * h).try_inverse() else {
+            break;
+        };
+        let aw = a * w;
+        let g_next = g + aw * g * a.transpose();
+        let h_next = h + a.transpose() * h * w * a;
+        let change = (h_next - h).abs().max();
+        a = aw * a;
+        g = (g_next + g_next.transpose()) * 0.5;
+        h = (h_next + h_next.transpose()) * 0.5;
+        if change < 1e-12 * h.abs().max().max(1.0) {
             break;
         }
     }
-    (k, p)
+    let pb = h * bd;
+    (ad.transpose() * pb) / (rw + bd.dot(&pb))
 }
 
 #[cfg(test)]
@@ -504,6 +499,51 @@ mod tests {
             );
             let spin = s.body_rates.z * pair.spin_sign();
             assert!((3.0..12.0).contains(&spin), "motor {failed}: spin {spin}");
+        }
+    }
+
+    /// The doubling gives the gain the plain Riccati iteration converges to.
+    #[test]
+    fn the_doubling_agrees_with_the_plain_riccati_iteration() {
+        let v = vehicle();
+        let c = cfg();
+        for r in [0.0, 3.0, 7.0, 12.0] {
+            let k = lqr_gain(&c, &v, Pair::Pitch13, r, 0.01);
+            // The same discrete model, iterated plainly to convergence.
+            let mut a = SMatrix::<f64, 6, 6>::zeros();
+            let [ix, iy, iz] = v.inertia_kg_m2;
+            let [dx, dy, _] = v.rotational_drag_n_m_s;
+            a[(0, 1)] = r;
+            a[(0, 3)] = 1.0;
+            a[(1, 0)] = -r;
+            a[(1, 2)] = -1.0;
+            a[(2, 2)] = -dx / ix;
+            a[(2, 3)] = (iy - iz) * r / ix;
+            a[(3, 2)] = (iz - ix) * r / iy;
+            a[(3, 3)] = -dy / iy;
+            a[(3, 4)] = 1.0 / iy;
+            a[(4, 4)] = -1.0 / c.motor_time_constant_s;
+            a[(4, 5)] = 1.0 / c.motor_time_constant_s;
+            let e = (a * 0.01).exp();
+            let g = 0.999f64.sqrt();
+            let ad: M5 = e.fixed_view::<5, 5>(0, 0).into_owned() * g;
+            let bd: V5 = e.fixed_view::<5, 1>(0, 5).into_owned() * g;
+            let q = M5::from_diagonal(&V5::new(
+                c.tilt_weight,
+                c.tilt_weight,
+                c.rate_weight,
+                c.rate_weight,
+                0.0,
+            ));
+            let mut p = q;
+            let mut plain = V5::zeros();
+            for _ in 0..100_000 {
+                let pb = p * bd;
+                plain = (ad.transpose() * pb) / (c.torque_weight + bd.dot(&pb));
+                p = q + ad.transpose() * p * ad - plain * pb.transpose() * ad;
+            }
+            let err = (k - plain).abs().max() / plain.abs().max();
+            assert!(err < 1e-6, "spin {r}: {k:?} vs {plain:?}");
         }
     }
 }
