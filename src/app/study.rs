@@ -4,6 +4,7 @@ use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
 use crate::sim::scenario::Scenario;
 use crate::sim::{envelope, run, stability};
+use anyhow::Context as _;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -88,10 +89,62 @@ pub struct EnvelopeArgs {
     /// Print every case, not only the worst per law and pair.
     #[arg(long)]
     pub all: bool,
+    /// Sweep the scenario's `envelope.recovery` grid through this daemon configuration's
+    /// supervisor (recovery, then its landing or a chapter law) instead of the laws alone.
+    #[arg(long, value_name = "DAEMON_CONFIG")]
+    pub recovery: Option<PathBuf>,
 }
 
 pub fn envelope_main(a: EnvelopeArgs) -> anyhow::Result<()> {
     let s = Scenario::load_with(&a.scenario, &a.sets)?;
+    if let Some(path) = &a.recovery {
+        let grid = s
+            .envelope
+            .as_ref()
+            .and_then(|g| g.recovery.clone())
+            .context("the scenario has no [envelope.recovery] table")?;
+        let cfg = crate::app::daemon_config::DaemonConfig::load(path, &[])?;
+        let chapter = |law: crate::flight::law::LawKind| {
+            let mut c = cfg.clone();
+            c.supervisor.law = law;
+            if let Some(r) = c.supervisor.recovery.as_mut() {
+                r.landing = None;
+            }
+            c
+        };
+        let (pid, bs) = (
+            chapter(crate::flight::law::LawKind::Pid),
+            chapter(crate::flight::law::LawKind::Backstepping),
+        );
+        let primary = || cfg.supervisor();
+        let with_pid = || pid.supervisor();
+        let with_bs = || bs.supervisor();
+        let landings: [(
+            &'static str,
+            &dyn Fn() -> crate::flight::supervisor::Supervisor,
+        ); 3] = [
+            ("primary axis", &primary),
+            ("backstepping", &with_bs),
+            ("pid", &with_pid),
+        ];
+        let motors = s
+            .envelope
+            .as_ref()
+            .map(|g| g.failed_motors.clone())
+            .unwrap_or_default();
+        let cases = crate::sim::recovery_envelope::sweep(
+            &grid,
+            &cfg.vehicle,
+            &motors,
+            &landings,
+            cfg.period_s(),
+        );
+        print!("{}", crate::sim::recovery_envelope::table(&cases));
+        if a.all {
+            print!("{}", crate::sim::recovery_envelope::failures(&cases));
+        }
+        return Ok(());
+    }
     let report = envelope::sweep(&s);
     print!("{}", envelope::table(&report, a.all));
     Ok(())

@@ -21,6 +21,28 @@ pub struct Grid {
     pub settle_tilt_deg: f64,
     pub settle_within_s: f64,
     pub landing_tolerance_m: f64,
+    /// The sweep through the daemon's supervisor, recovery first (`birotor envelope --recovery`).
+    #[serde(default)]
+    pub recovery: Option<RecoveryGrid>,
+}
+
+/// Issue 9's realistic hand-over states, flown through the supervisor from the failure on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecoveryGrid {
+    /// Start altitude (m above the ground).
+    pub altitude_m: f64,
+    /// Tilt about a horizontal axis at each direction (from x_b), and body rates likewise.
+    pub tilts_deg: Vec<f64>,
+    pub rates_rad_s: Vec<f64>,
+    pub directions_deg: Vec<f64>,
+    /// Horizontal speeds along x and y, and vertical speeds (NED, + down).
+    pub horizontal_speeds_m_s: Vec<f64>,
+    pub vertical_speeds_m_s: Vec<f64>,
+    /// A pass: landed, touchdown slower than this, within this of the start.
+    pub max_touchdown_m_s: f64,
+    pub fence_m: f64,
+    pub timeout_s: f64,
 }
 
 impl Validate for Grid {
@@ -33,6 +55,14 @@ impl Validate for Grid {
         }
         positive("settle_tilt_deg", self.settle_tilt_deg)?;
         crate::config::positive_duration("settle_within_s", self.settle_within_s)?;
+        if let Some(r) = &self.recovery {
+            positive("recovery.altitude_m", r.altitude_m)?;
+            all_non_negative("recovery.tilts_deg", &r.tilts_deg)?;
+            all_non_negative("recovery.rates_rad_s", &r.rates_rad_s)?;
+            positive("recovery.max_touchdown_m_s", r.max_touchdown_m_s)?;
+            positive("recovery.fence_m", r.fence_m)?;
+            crate::config::positive_duration("recovery.timeout_s", r.timeout_s)?;
+        }
         positive("landing_tolerance_m", self.landing_tolerance_m)
     }
 }

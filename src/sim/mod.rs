@@ -8,6 +8,7 @@ pub mod estimate;
 pub mod mismatch;
 pub mod plant_model;
 pub mod plot;
+pub mod recovery_envelope;
 pub mod report;
 pub mod rng;
 pub mod run;
