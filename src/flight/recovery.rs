@@ -346,6 +346,40 @@ impl Recovery {
 /// state [gx, gy, ωx, ωy, τ] with ġx = ωy·(−gz) + r·gy, ġy = −ωx·(−gz) − r·gx (gz ≈ −1), Euler's
 /// equations with rotational drag, and the torque lagging its command by the motor time constant.
 fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V5 {
+    let (ad, bd, q) = discounted_model(cfg, v, pair, r, dt);
+    let rw = cfg.torque_weight;
+    // The structure-preserving doubling algorithm (Chu, Fan & Lin 2005): H_k converges to the
+    // Riccati solution quadratically, about 20 doublings where the plain iteration needs ~20,000
+    // (the discounted unreachable mode contracts only by γ per step).
+    let i5 = M5::identity();
+    let (mut a, mut g, mut h) = (ad, bd * bd.transpose() / rw, q);
+    for _ in 0..64 {
+        let Some(w) = (i5 + g * h).try_inverse() else {
+            break;
+        };
+        let aw = a * w;
+        let g_next = g + aw * g * a.transpose();
+        let h_next = h + a.transpose() * h * w * a;
+        let change = (h_next - h).abs().max();
+        a = aw * a;
+        g = (g_next + g_next.transpose()) * 0.5;
+        h = (h_next + h_next.transpose()) * 0.5;
+        if change < 1e-12 * h.abs().max().max(1.0) {
+            break;
+        }
+    }
+    let pb = h * bd;
+    (ad.transpose() * pb) / (rw + bd.dot(&pb))
+}
+
+/// The discrete model (Ad, Bd) that `lqr_gain` regulates, discounted, and its state weight Q.
+fn discounted_model(
+    cfg: &RecoveryConfig,
+    v: &Vehicle,
+    pair: Pair,
+    r: f64,
+    dt: f64,
+) -> (M5, V5, M5) {
     let [ix, iy, iz] = v.inertia_kg_m2;
     let [dx, dy, _] = v.rotational_drag_n_m_s;
     let tm = cfg.motor_time_constant_s;
@@ -375,34 +409,10 @@ fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V
         cfg.rate_weight,
         0.0,
     ));
-    let rw = cfg.torque_weight;
     // Discounted slightly so that at zero spin, where the tumble axis cannot be reached, the
     // Riccati solution still exists (the unreachable mode is marginal).
     let gamma: f64 = 0.999;
-    let ad = ad * gamma.sqrt();
-    let bd = bd * gamma.sqrt();
-    // The structure-preserving doubling algorithm (Chu, Fan & Lin 2005): H_k converges to the
-    // Riccati solution quadratically, about 20 doublings where the plain iteration needs ~20,000
-    // (the discounted unreachable mode contracts only by γ per step).
-    let i5 = M5::identity();
-    let (mut a, mut g, mut h) = (ad, bd * bd.transpose() / rw, q);
-    for _ in 0..64 {
-        let Some(w) = (i5 + g * h).try_inverse() else {
-            break;
-        };
-        let aw = a * w;
-        let g_next = g + aw * g * a.transpose();
-        let h_next = h + a.transpose() * h * w * a;
-        let change = (h_next - h).abs().max();
-        a = aw * a;
-        g = (g_next + g_next.transpose()) * 0.5;
-        h = (h_next + h_next.transpose()) * 0.5;
-        if change < 1e-12 * h.abs().max().max(1.0) {
-            break;
-        }
-    }
-    let pb = h * bd;
-    (ad.transpose() * pb) / (rw + bd.dot(&pb))
+    (ad * gamma.sqrt(), bd * gamma.sqrt(), q)
 }
 
 #[cfg(test)]
@@ -510,31 +520,7 @@ mod tests {
         for r in [0.0, 3.0, 7.0, 12.0] {
             let k = lqr_gain(&c, &v, Pair::Pitch13, r, 0.01);
             // The same discrete model, iterated plainly to convergence.
-            let mut a = SMatrix::<f64, 6, 6>::zeros();
-            let [ix, iy, iz] = v.inertia_kg_m2;
-            let [dx, dy, _] = v.rotational_drag_n_m_s;
-            a[(0, 1)] = r;
-            a[(0, 3)] = 1.0;
-            a[(1, 0)] = -r;
-            a[(1, 2)] = -1.0;
-            a[(2, 2)] = -dx / ix;
-            a[(2, 3)] = (iy - iz) * r / ix;
-            a[(3, 2)] = (iz - ix) * r / iy;
-            a[(3, 3)] = -dy / iy;
-            a[(3, 4)] = 1.0 / iy;
-            a[(4, 4)] = -1.0 / c.motor_time_constant_s;
-            a[(4, 5)] = 1.0 / c.motor_time_constant_s;
-            let e = (a * 0.01).exp();
-            let g = 0.999f64.sqrt();
-            let ad: M5 = e.fixed_view::<5, 5>(0, 0).into_owned() * g;
-            let bd: V5 = e.fixed_view::<5, 1>(0, 5).into_owned() * g;
-            let q = M5::from_diagonal(&V5::new(
-                c.tilt_weight,
-                c.tilt_weight,
-                c.rate_weight,
-                c.rate_weight,
-                0.0,
-            ));
+            let (ad, bd, q) = discounted_model(&c, &v, Pair::Pitch13, r, 0.01);
             let mut p = q;
             let mut plain = V5::zeros();
             for _ in 0..100_000 {
