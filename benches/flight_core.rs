@@ -60,14 +60,15 @@ fn whole_run(c: &mut Criterion) {
 
 /// One 60 s emergency flight on the full realistic plant (1 kHz plant with motor lag, wind and
 /// gusts; 100 Hz supervisor fed by the noisy, late estimate and noisy ESC telemetry): hover,
-/// motor 2 off at t = 2 s, the landing from 28 m, cut at 60 s. No steady wind and no mismatch:
-/// with them the flight code does not last 60 s today (see README "Campaign").
+/// motor 2 off at t = 2 s, the landing from 40 m, cut at 60 s by the outcome's timeout before it
+/// touches down (so the figure is always 60 s of flight; the run is then classed a timeout). No
+/// steady wind and no mismatch: a fixed, representative flight.
 fn realistic_flight(c: &mut Criterion) {
     use birotor::sim::campaign::{run::fly, sample::sample, spec::Spec};
     let mut spec = Spec::load(std::path::Path::new("config/campaign.toml"), &[]).expect("spec");
     spec.outcome.timeout_s = 58.0;
     let mut inp = sample(&spec, 1, 0);
-    inp.start_m = [0.0, 0.0, -28.0];
+    inp.start_m = [0.0, 0.0, -40.0];
     inp.setpoint_m = inp.start_m;
     inp.failure_after_s = 0.0;
     inp.motor = 2;

@@ -125,6 +125,9 @@ pub struct SupervisorConfig {
     /// the state forward with the vehicle model; rounded to control periods. 0 = none.
     #[serde(default)]
     pub delay_compensation_ms: f64,
+    /// The step the prediction integrates the vehicle model with (s; rounded to a whole number
+    /// per control period).
+    pub prediction_step_s: f64,
     #[serde(default)]
     pub start: Option<ExplicitStart>,
     /// From the failure state into the law's basin (issue 9); none: the law flies at once.
@@ -153,6 +156,7 @@ impl Validate for SupervisorConfig {
             0.0,
             crate::config::bounds::MAX_DELAY_S * 1e3,
         )?;
+        crate::config::positive_duration("prediction_step_s", self.prediction_step_s)?;
         crate::config::positive_duration("stale.report_after_s", self.stale.report_after_s)?;
         crate::config::duration("stale.descend_after_s", self.stale.descend_after_s)?;
         if self.stale.descend_after_s <= self.stale.report_after_s {
@@ -420,7 +424,7 @@ impl Supervisor {
                 vehicle,
                 (cfg.delay_compensation_ms / 1000.0 / period_s).round() as usize,
                 period_s,
-                1000.0,
+                1.0 / cfg.prediction_step_s,
             ),
             flown: None,
             stale: StaleRung::Fresh,
