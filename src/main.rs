@@ -25,6 +25,8 @@ enum Command {
     Sitl(app::sitl::SitlArgs),
     /// Monte Carlo over sampled failures on the realistic plant (`merge` joins shard outputs).
     Campaign(app::campaign::CampaignArgs),
+    /// Draw a tlog (the daemon's, the SITL's or a ground station's) as the simulator's figures.
+    Plot(app::plot::PlotArgs),
     /// The effective configuration (`show [NAME]`) and the built-in files (`list`).
     Config(app::config_cmd::ConfigArgs),
 }
@@ -46,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => app::demo::main(a),
         Command::Campaign(a) => app::campaign::main(a),
         Command::Config(a) => app::config_cmd::main(a),
+        Command::Plot(a) => app::plot::main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -248,3 +248,52 @@ fn a_file_on_disk_wins_and_includes_beside_it() {
         "{e}"
     );
 }
+
+#[test]
+fn plot_draws_the_demos_tlogs_and_prints_what_happened() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = birotor(dir.path(), &["demo", "--out", "d"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for tlog in ["daemon", "sitl"] {
+        let path = format!("d/{tlog}.tlog");
+        let out = format!("p-{tlog}");
+        let o = birotor(dir.path(), &["plot", &path, "--out", &out]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        for f in ["errors.png", "path3d.png", "motors.png"] {
+            let len = std::fs::metadata(dir.path().join(&out).join(f)).map_or(0, |m| m.len());
+            assert!(len > 10_000, "{tlog}: {f} is {len} bytes");
+        }
+        let text = stdout(&o);
+        // The demo's flight: 5 s of hover, the failure, about 13 s of birotor landing and the
+        // settling after touchdown, a state every 10 ms of vehicle time.
+        let states: usize = text
+            .lines()
+            .last()
+            .and_then(|l| l.split(", ").nth(1))
+            .and_then(|l| l.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no state count in {text}"));
+        assert!((1500..=6000).contains(&states), "{tlog}: {states} states");
+        if tlog == "daemon" {
+            // Its status texts, in vehicle time: the failure just after 5 s, then the landing.
+            let at = |what: &str| {
+                text.lines()
+                    .find(|l| l.contains(what))
+                    .and_then(|l| l.split(" s ").next())
+                    .and_then(|t| t.trim().parse::<f64>().ok())
+                    .unwrap_or_else(|| panic!("no `{what}` in {text}"))
+            };
+            let failed = at("motor 2 failed");
+            assert!((5.0..5.1).contains(&failed), "failure seen at {failed} s");
+            assert!(at("mode LANDED") > failed + 5.0);
+        }
+    }
+    // Not a tlog: refused, naming the file.
+    std::fs::write(dir.path().join("bad.tlog"), b"not a tlog").unwrap();
+    let o = birotor(dir.path(), &["plot", "bad.tlog"]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("bad.tlog"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -712,3 +712,44 @@ fn terminate_cuts_every_motor() {
     assert!(!f.sup.last_command().armed);
     assert_eq!(f.sup.land_now(), LandNow::NotFlying);
 }
+
+#[test]
+fn with_br_emer_tune_gains_reach_an_emergency_at_the_next_state() {
+    let mut b = Bench::new(daemon_cfg());
+    b.state();
+    b.set("GCS_REHEARSAL", 1.0);
+    b.command(MavCmd::MAV_CMD_INJECT_FAILURE, [101.0, 1.0, 2.0]);
+    assert_eq!(b.node.mode(), Mode::Emergency);
+    // Off (the default): the primary-axis landing's gain waits.
+    let reply = b.set("REC_POS_KP_H", 1.2);
+    assert!(texts(&reply)
+        .iter()
+        .any(|t| t.contains("after this emergency")));
+    b.state();
+    let kp = |b: &Bench| {
+        let r = b.node.supervisor().config().recovery.expect("recovery");
+        r.landing.expect("primary-axis landing").position_kp[0]
+    };
+    assert_eq!(kp(&b), 1.5, "daemon.toml's");
+    // On: it and everything pending reach the flight at the next state, and say so.
+    let reply = b.set("BR_EMER_TUNE", 1.0);
+    assert_eq!(param_value(&reply).1, 1.0);
+    assert!(
+        texts(&reply).iter().any(|t| t.contains("now, in flight")),
+        "{:?}",
+        texts(&reply)
+    );
+    b.state();
+    assert_eq!(kp(&b), 1.2);
+    b.set("BS_K_UPSILON", 2.5);
+    b.state();
+    assert_eq!(b.node.supervisor().laws().backstepping.k_upsilon, 2.5);
+    // Off again: the next change waits.
+    b.set("BR_EMER_TUNE", 0.0);
+    let reply = b.set("BS_K_UPSILON", 3.0);
+    assert!(texts(&reply)
+        .iter()
+        .any(|t| t.contains("after this emergency")));
+    b.state();
+    assert_eq!(b.node.supervisor().laws().backstepping.k_upsilon, 2.5);
+}

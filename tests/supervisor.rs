@@ -185,3 +185,54 @@ fn the_readme_delay_envelope_holds() {
         }
     }
 }
+
+#[test]
+fn gains_and_the_law_reach_a_flight_in_progress_only_when_allowed() {
+    // Backstepping flies the chapter's landing; mid-emergency the operator switches to the PID
+    // with other position gains.
+    let cfg = chapter_law_config(&[]);
+    let fly = |allow: bool| {
+        let mut f = Flight::new(&cfg, hover_start(6.0, Vector3::zeros()));
+        f.run_until(3.0);
+        f.fail(2, MotorHealth::Off);
+        f.run_until(9.0);
+        assert_eq!(f.sup.mode(), Mode::Emergency);
+        assert_eq!(f.sup.flying_law(), Some(LawKind::Backstepping));
+        let mut s = f.sup.config().clone();
+        s.law = LawKind::Pid;
+        s.pid_engage_spin_rad_s = 4.5; // the PID is stable from about 4 rad/s
+        s.retune_in_emergency = allow;
+        let mut laws = f.sup.laws().clone();
+        laws.pid.position_kp = [0.8, 0.8, 2.0];
+        let before = f.sup.last_command().speeds;
+        assert_eq!(f.sup.retune(s, laws.clone()), allow);
+        f.run_until(9.01);
+        let after = f.sup.last_command().speeds;
+        (f, before, after, laws)
+    };
+    let (mut kept, _, kept_after, _) = fly(false);
+    assert_eq!(kept.sup.flying_law(), Some(LawKind::Backstepping));
+    assert_eq!(kept.sup.config().law, LawKind::Backstepping, "waits");
+    let (mut f, _, after, laws) = fly(true);
+    // The spin is past the PID's engage spin: the PID flies at once, with the new gains.
+    let r = f.plant.state().body_rates.z.abs();
+    assert!(r > 4.5, "spin {r}");
+    assert_eq!(f.sup.flying_law(), Some(LawKind::Pid));
+    assert_eq!(f.sup.laws(), &laws);
+    assert!(
+        (after[0] - kept_after[0]).abs() > 1.0,
+        "the new law commands otherwise: {after:?} vs {kept_after:?}"
+    );
+    for g in [&mut kept, &mut f] {
+        g.max_tilt_after_failure = 0.0;
+        g.run_until(60.0);
+        // The switch is a step in collective (the two laws' altitude loops differ), not a tumble.
+        let tilt = g.max_tilt_after_failure.to_degrees();
+        assert!(tilt < 30.0, "tilted {tilt:.1}° after the retune");
+        assert_eq!(g.sup.mode(), Mode::Landed, "events: {:?}", g.events);
+        let miss = (g.plant.state().position - g.landing.expect("plan"))
+            .xy()
+            .norm();
+        assert!(miss < 0.2, "landed {miss:.3} m from the planned point");
+    }
+}

@@ -45,6 +45,28 @@ macro_rules! safe {
         }
     };
 }
+/// A gain of the primary-axis landing (`supervisor.recovery.landing`): 0 without it, and a set
+/// then changes nothing (a parameter does not switch the landing's controller).
+macro_rules! track {
+    ($name:literal, $lo:expr, $hi:expr, $unit:literal, $doc:literal, $f:ident $([$i:literal])?) => {
+        Param {
+            name: $name,
+            kind: Kind::Real,
+            min: $lo,
+            max: $hi,
+            unit: $unit,
+            path: concat!("supervisor.recovery.landing.", stringify!($f) $(, "[", stringify!($i), "]")?),
+            doc: $doc,
+            apply: OutsideEmergency,
+            get: |c| c.supervisor.recovery.and_then(|r| r.landing).map_or(0.0, |t| t.$f $([$i])?),
+            set: |c, v| {
+                if let Some(t) = c.supervisor.recovery.as_mut().and_then(|r| r.landing.as_mut()) {
+                    t.$f $([$i])? = v;
+                }
+            },
+        }
+    };
+}
 /// An integer parameter for an integer field of type `$t`.
 macro_rules! int {
     ($name:literal, $lo:expr, $hi:expr, $unit:literal, $apply:ident, $doc:literal, $($f:ident).+, $t:ty) => {
@@ -294,6 +316,22 @@ pub static DAEMON_PARAMS: &[Param<DaemonConfig>] = &[
         "supervisor.nominal", "nominal flight: 0 fly the quadrotor, 1 monitor beside an autopilot",
         |c| match c.supervisor.nominal { NominalRole::Fly => 0.0, NominalRole::Monitor => 1.0 },
         |c, v| c.supervisor.nominal = if v == 0.0 { NominalRole::Fly } else { NominalRole::Monitor }),
+    flag!("BR_EMER_TUNE", OutsideEmergency,
+        "1: gains and the law set now reach a birotor flight in progress",
+        supervisor.retune_in_emergency),
+    // The primary-axis landing's gains (the default landing: README "Recovery").
+    track!("REC_POS_KP_H", 0.0, 100.0, "1/s^2", "primary-axis landing: horizontal position gain",
+        position_kp[0]),
+    track!("REC_POS_KP_V", 0.0, 100.0, "1/s^2", "primary-axis landing: vertical position gain",
+        position_kp[1]),
+    track!("REC_VEL_KD_H", 0.0, 100.0, "1/s", "primary-axis landing: horizontal velocity gain",
+        velocity_kd[0]),
+    track!("REC_VEL_KD_V", 0.0, 100.0, "1/s", "primary-axis landing: vertical velocity gain",
+        velocity_kd[1]),
+    track!("REC_INT_KI", 0.0, 100.0, "1/s^3", "primary-axis landing: horizontal integral gain",
+        integral_ki),
+    track!("REC_MAX_TILT", 0.0, 60.0, "deg", "primary-axis landing: largest commanded tilt",
+        max_tilt_deg),
     // Both laws' gains.
     real!("LAW_MAX_TILT", 1.0, 89.0, "deg", OutsideEmergency,
         "largest desired tilt either law asks for", laws.limits.max_tilt_deg),

@@ -5,6 +5,7 @@ pub mod config_cmd;
 pub mod daemon;
 pub mod daemon_config;
 pub mod demo;
+pub mod plot;
 pub mod simulate;
 pub mod sitl;
 pub mod study;

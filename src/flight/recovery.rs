@@ -221,6 +221,14 @@ impl Recovery {
         self.cfg.descent_speed_m_s = speed_m_s;
     }
 
+    /// New primary-axis tracking gains, if this controller flies the landing (the integral
+    /// carries on).
+    pub fn set_landing_gains(&mut self, gains: TrackingGains) {
+        if self.cfg.landing.is_some() {
+            self.cfg.landing = Some(gains);
+        }
+    }
+
     /// Whether this controller also flies the landing plan (`landing` gains set).
     pub fn flies_landing(&self) -> bool {
         self.cfg.landing.is_some()

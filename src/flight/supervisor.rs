@@ -54,6 +54,17 @@ impl Mode {
             Mode::Terminated => 4,
         }
     }
+    /// The mode a HEARTBEAT `custom_mode` stands for.
+    pub fn from_number(n: u32) -> Option<Mode> {
+        Self::ALL.into_iter().find(|m| m.number() == n)
+    }
+    pub const ALL: [Mode; 5] = [
+        Mode::Waiting,
+        Mode::Nominal,
+        Mode::Emergency,
+        Mode::Landed,
+        Mode::Terminated,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             Mode::Waiting => "WAITING",
@@ -136,6 +147,9 @@ pub struct SupervisorConfig {
     /// The bounded-outcome monitor of birotor flight (issue 9); none: no monitor.
     #[serde(default)]
     pub safety: Option<SafetyConfig>,
+    /// New gains and law reach a birotor flight in progress (at the next state, bumpless);
+    /// otherwise they wait for the emergency's end.
+    pub retune_in_emergency: bool,
 }
 
 impl Validate for SupervisorConfig {
@@ -1136,12 +1150,59 @@ impl Supervisor {
     /// New gains, law and limits (parameters): refused (false) in EMERGENCY, where the flying
     /// law and its plan stay as they are; otherwise the next failure flies them.
     pub fn retune(&mut self, cfg: SupervisorConfig, laws: LawsConfig) -> bool {
-        if self.mode() == Mode::Emergency {
+        if self.mode() == Mode::Emergency && !cfg.retune_in_emergency {
             return false;
         }
         self.cfg = cfg;
         self.laws = laws;
+        self.retune_flight();
         true
+    }
+
+    /// A birotor flight in progress takes the new gains (`retune_in_emergency`): the flying law
+    /// is made again with them, of the configured kind (or still backstepping while a PID
+    /// configuration spins up), its θd filter started where the old one's is; the primary-axis
+    /// landing takes the new tracking gains. The plan stays: landing limits shape the next one.
+    fn retune_flight(&mut self) {
+        let (first, handover) = self.first_law();
+        let spin = self.flown.map_or(0.0, |s| s.body_rates.z.abs());
+        let Self {
+            phase,
+            cfg,
+            laws,
+            vehicle,
+            period_s,
+            ..
+        } = self;
+        let Phase::Emergency(e) = phase else {
+            return;
+        };
+        match &mut e.stage {
+            Stage::Law {
+                law,
+                handover: spinning_up,
+                ..
+            } => {
+                let (kind, still) = if handover && spin >= cfg.pid_engage_spin_rad_s {
+                    (LawKind::Pid, false)
+                } else {
+                    (first, handover)
+                };
+                let mut new = Law::new(kind, laws, vehicle, e.pair, *period_s);
+                if let Some((y, dy)) = law.attitude_loop().filter().state() {
+                    new.attitude_loop().filter_mut().start_at(y, dy);
+                }
+                *law = new;
+                *spinning_up = still;
+            }
+            Stage::Recovering(recovery)
+            | Stage::Primary { recovery, .. }
+            | Stage::Descent { recovery, .. } => {
+                if let Some(t) = cfg.recovery.and_then(|r| r.landing) {
+                    recovery.set_landing_gains(t);
+                }
+            }
+        }
     }
 
     /// The section the supervisor flies by, and the gains (what `retune` last gave it).

@@ -15,7 +15,7 @@ use super::dialect::{
     EscConnectionType, EscFailureFlags, HilActuatorControlsFlags, MavEstimatorType, MavFrame,
     MavModeFlag, ACTUATOR_OUTPUT_STATUS_DATA, ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA,
     ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA, HIL_ACTUATOR_CONTROLS_DATA,
-    LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
+    LOCAL_POSITION_NED_DATA, ODOMETRY_DATA, POSITION_TARGET_LOCAL_NED_DATA,
 };
 use crate::flight::state::State;
 use crate::sim::vehicle::{Denied, FailureKind, Injection};
@@ -455,6 +455,36 @@ pub fn actuator_output_status(
         active: active_mask,
         actuator,
     }
+}
+
+/// The position the daemon's controller is tracking, NED m (POSITION_TARGET_LOCAL_NED, only the
+/// position fields valid: `type_mask` says the velocity, acceleration and yaw are ignored).
+pub fn position_target(time_usec: u64, position: &Vector3<f64>) -> POSITION_TARGET_LOCAL_NED_DATA {
+    use super::dialect::{MavFrame, PositionTargetTypemask as M};
+    POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: boot_ms(time_usec),
+        x: position.x as f32,
+        y: position.y as f32,
+        z: position.z as f32,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        ..Default::default()
+    }
+}
+
+/// A POSITION_TARGET_LOCAL_NED's position, if it is one in the local NED frame with finite
+/// position fields.
+pub fn position_from_target(m: &POSITION_TARGET_LOCAL_NED_DATA) -> Option<Vector3<f64>> {
+    (m.coordinate_frame == super::dialect::MavFrame::MAV_FRAME_LOCAL_NED)
+        .then(|| vec3("target", [m.x, m.y, m.z]).ok())
+        .flatten()
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ with pymavlink: the land command in EMERGENCY, a parameter surviving a daemon re
 --params, and signing (an unsigned land refused, a signed one obeyed)."""
 import os
 import re
+import subprocess
 import time
 import tomllib
 
@@ -13,7 +14,7 @@ import pexpect
 import pytest
 
 import birotor_mav as bm
-from conftest import HOVER, ROOT, free_udp_port
+from conftest import BIROTOR, HOVER, ROOT, free_udp_port
 
 MAVPROXY = ROOT / ".venv" / "bin" / "mavproxy.py"
 IN_PROGRESS = bm.mavlink.MAV_RESULT_IN_PROGRESS
@@ -29,10 +30,12 @@ class MavProxy:
     def __init__(self, port, cwd):
         env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(cwd),
                "MAVLINK20": "1", "TERM": "dumb"}
-        # No FTP parameter download (the daemon speaks the parameter protocol only).
+        # No FTP parameter download (the daemon speaks the parameter protocol only); its tlog
+        # flushed as it goes (else MAVProxy's exit loses the buffered tail).
         self.child = pexpect.spawn(
             str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--target-system=1",
-                            "--target-component=191", "--nowait", "--cmd=set param_ftp 0"],
+                            "--target-component=191", "--nowait",
+                            "--cmd=set param_ftp 0; set flushlogs 1"],
             cwd=str(cwd), env=env, encoding="utf-8", codec_errors="replace", timeout=5)
         self.text = ""
 
@@ -67,6 +70,11 @@ class MavProxy:
     def close(self):
         if self.child.isalive():
             self.child.sendline("exit")
+            # A clean exit flushes its tlog; then make sure it is gone.
+            try:
+                self.child.expect(pexpect.EOF, timeout=5)
+            except pexpect.TIMEOUT:
+                pass
             self.child.terminate(force=True)
 
 
@@ -310,3 +318,36 @@ def test_the_demo_without_a_failure_lands_on_command(rig, tmp_path):
     assert demo.wait(40) == 0, demo.output()
     text = demo.output()
     assert "birotor demo: no failure" in text and "final mode           LANDED" in text, text
+
+
+def test_birotor_plot_draws_what_mavproxy_logged(rig, tmp_path):
+    """The operator's after-flight view: MAVProxy logs a real-time demo's ground-station stream
+    (the sitl's state and the daemon's reference, rotor speeds and texts) to its own tlog, and
+    `birotor plot` draws it and prints what happened, in vehicle time."""
+    if not MAVPROXY.exists():
+        pytest.fail(f"{MAVPROXY} is missing: tests/e2e/run.sh installs sitl/requirements.txt")
+    port = free_udp_port()
+    mp = MavProxy(port, tmp_path)
+    try:
+        demo = rig._start("demo", ["demo", "--realtime", "--gcs", f"udpout:127.0.0.1:{port}",
+                                   "--out", tmp_path / "demo"])
+        assert demo.wait(60) == 0, demo.output()
+        mp.expect(r"AP: mode LANDED", 5)
+        mp.read(1.0)
+    finally:
+        mp.close()
+    tlog = tmp_path / "mav.tlog"
+    assert tlog.exists() and tlog.stat().st_size > 10_000, sorted(os.listdir(tmp_path))
+    out = subprocess.run([str(BIROTOR), "plot", str(tlog), "--out",
+                          str(tmp_path / "plot")], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for f in ("errors.png", "path3d.png", "motors.png"):
+        assert (tmp_path / "plot" / f).stat().st_size > 10_000, f
+    # The demo's failure at 5 s of vehicle time, named as the daemon said it, then the landing.
+    failed = re.search(r"^ *([0-9.]+) s  CRITICAL: motor 2 failed", out.stdout, re.MULTILINE)
+    assert failed and 5.0 <= float(failed.group(1)) < 5.3, out.stdout
+    assert re.search(r"CRITICAL: mode LANDED", out.stdout), out.stdout
+    # The sitl's LOCAL_POSITION_NED to the ground station at 25 Hz (sitl-hover.toml) over the
+    # ~19 s flown.
+    states = int(re.search(r"(\d+) states from", out.stdout).group(1))
+    assert 350 < states < 600, out.stdout

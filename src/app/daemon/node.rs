@@ -18,7 +18,7 @@ use crate::flight::supervisor::{
 };
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
-    esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
+    esc_status_from_telemetry_1_to_4, position_target, state_from_attitude_and_position,
     state_from_euler_and_position, state_from_odometry, EscStatus, Rejected,
 };
 use crate::link::dialect::{
@@ -880,7 +880,12 @@ impl Node {
                     Apply::Now => None,
                     Apply::OutsideEmergency => {
                         self.prm.tune = true;
-                        (mode == Mode::Emergency).then_some("after this emergency")
+                        let now = self.cfg.supervisor.retune_in_emergency;
+                        (mode == Mode::Emergency).then_some(if now {
+                            "now, in flight"
+                        } else {
+                            "after this emergency"
+                        })
                     }
                     Apply::OnGround => {
                         self.prm.ground = true;
@@ -1448,6 +1453,13 @@ impl Node {
                 0b1111,
             )),
         );
+        // With it the reference being flown, so that a ground station's log holds the errors.
+        if let Some(r) = self.sup.reference() {
+            out.push(
+                Dest::Link(LinkName::Gcs),
+                MavMessage::POSITION_TARGET_LOCAL_NED(position_target(self.vehicle_us, &r)),
+            );
+        }
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
