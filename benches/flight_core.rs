@@ -32,7 +32,7 @@ fn law_step(c: &mut Criterion) {
         acceleration: Vector3::new(0.01, 0.01, 0.02),
     };
     for kind in [LawKind::Pid, LawKind::Backstepping] {
-        let mut law = Law::new(kind, &s.laws, &s.vehicle, Pair::Pitch13, 0.01);
+        let mut law = Law::new(kind, &s.laws, &s.vehicle, Pair::Motors13, 0.01);
         c.bench_function(&format!("law step/{}", kind.name()), |b| {
             b.iter(|| black_box(law.step(black_box(&state), black_box(&r))))
         });

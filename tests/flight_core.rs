@@ -1,6 +1,7 @@
 //! The flight core against the physics: rotor map, affine model, conservation, the filter.
 use birotor::config;
 use birotor::flight::affine;
+use birotor::flight::geometry::{FrameKind, FrameSpec, MotorOrder};
 use birotor::flight::motor::Motor;
 use birotor::flight::plant::{MotorHealth, Plant};
 use birotor::flight::rotors::{invert_pair, invert_quad, wrench, Pair};
@@ -13,51 +14,83 @@ fn pelican() -> Vehicle {
     config::load(Path::new("config/pelican.toml")).expect("pelican.toml")
 }
 
+/// The Pelican on the chapter's "+", as an X in PX4's order, and as an X with every propeller
+/// reversed: the map, its inverses and the affine model must hold on any geometry.
+fn frames() -> Vec<Vehicle> {
+    let mut out = vec![pelican()];
+    for reversed in [false, true] {
+        let mut v = pelican();
+        v.frame = Some(FrameSpec {
+            kind: Some(FrameKind::X),
+            order: Some(MotorOrder::Px4),
+            reversed,
+            rotors: None,
+        });
+        v.resolve();
+        out.push(v);
+    }
+    out
+}
+
 #[test]
 fn pair_inversion_round_trips_through_the_rotor_map() {
-    let v = pelican();
-    for pair in [Pair::Pitch13, Pair::Roll24] {
-        for (u, tau) in [(12.26, 0.0), (10.0, 0.3), (14.0, -0.5), (8.0, 0.05)] {
-            let inv = invert_pair(&v, pair, u, tau);
-            assert!(!inv.saturated);
-            let active = Motor::ALL.map(|m| pair.is_active(m));
-            let (u2, t2) = wrench(&v, &inv.speeds, &active);
-            assert!((u2 - u).abs() < 1e-9, "{pair:?} u {u2} vs {u}");
-            assert!((t2[pair.axis()] - tau).abs() < 1e-9);
-            assert!(t2[1 - pair.axis()].abs() < 1e-12);
-            // The free yaw torque is (ρc/ρu)·u with the pair's sign (SPEC §3).
-            let ratio = v.torque_coefficient_n_m_s2 / v.thrust_coefficient_n_s2;
-            assert!((t2.z - pair.spin_sign() * ratio * u).abs() < 1e-9);
+    for v in frames() {
+        for pair in [Pair::Motors13, Pair::Motors24] {
+            let f = pair.frame(&v);
+            for (u, tau) in [(12.26, 0.0), (10.0, 0.3), (14.0, -0.5), (8.0, 0.05)] {
+                let inv = invert_pair(&v, pair, u, tau);
+                assert!(!inv.saturated);
+                let active = Motor::ALL.map(|m| pair.is_active(m));
+                let (u2, t2) = wrench(&v, &inv.speeds, &active);
+                // In the pair frame: the torque about its y axis, none about its x axis.
+                let t2 = f.vector_in(&t2);
+                assert!((u2 - u).abs() < 1e-9, "{pair:?} u {u2} vs {u}");
+                assert!((t2.y - tau).abs() < 1e-9, "{pair:?} {t2:?} vs {tau}");
+                assert!(t2.x.abs() < 1e-12, "{pair:?} {t2:?}");
+                // The free yaw torque is (ρc/ρu)·u with the pair's sign (SPEC §3).
+                let ratio = v.torque_coefficient_n_m_s2 / v.thrust_coefficient_n_s2;
+                assert!((t2.z - f.spin_sign() * ratio * u).abs() < 1e-9);
+            }
         }
     }
+    // The spin sense follows the propellers: 1+3 spin positive on the chapter's "+" and on the
+    // X in PX4's order, negative with every propeller reversed.
+    let signs: Vec<f64> = frames()
+        .iter()
+        .map(|v| Pair::Motors13.frame(v).spin_sign())
+        .collect();
+    assert_eq!(signs, [1.0, 1.0, -1.0]);
+    let v = pelican();
     // Hover in birotor mode: ω1 = ω3 = 583.6 rad/s (SPEC §2).
-    let inv = invert_pair(&v, Pair::Pitch13, v.weight_n(), 0.0);
+    let inv = invert_pair(&v, Pair::Motors13, v.weight_n(), 0.0);
     assert!((inv.speeds[0] - 583.6).abs() < 0.1 && (inv.speeds[2] - 583.6).abs() < 0.1);
 }
 
 #[test]
 fn inversion_clamps_and_says_so() {
     let v = pelican();
-    let inv = invert_pair(&v, Pair::Pitch13, 5.0, 5.0);
+    let inv = invert_pair(&v, Pair::Motors13, 5.0, 5.0);
     assert!(inv.saturated);
     assert_eq!(inv.speeds[0], 0.0);
-    let inv = invert_pair(&v, Pair::Pitch13, 100.0, 0.0);
+    let inv = invert_pair(&v, Pair::Motors13, 100.0, 0.0);
     assert!(inv.saturated && inv.speeds[2] == v.max_rotor_speed_rad_s);
-    let inv = invert_pair(&v, Pair::Roll24, f64::NAN, 0.0);
+    let inv = invert_pair(&v, Pair::Motors24, f64::NAN, 0.0);
     assert!(inv.saturated && inv.speeds.iter().all(|w| *w == 0.0));
 }
 
 #[test]
 fn quad_mixer_round_trips() {
-    let v = pelican();
-    let tau = Vector3::new(0.05, -0.08, 0.01);
-    let q = invert_quad(&v, 13.0, &tau);
-    assert!(!q.saturated);
-    let (u, t) = wrench(&v, &q.speeds, &[true; 4]);
-    assert!((u - 13.0).abs() < 1e-9 && (t - tau).norm() < 1e-9);
+    for v in frames() {
+        let tau = Vector3::new(0.05, -0.08, 0.01);
+        let q = invert_quad(&v, 13.0, &tau);
+        assert!(!q.saturated);
+        let (u, t) = wrench(&v, &q.speeds, &[true; 4]);
+        assert!((u - 13.0).abs() < 1e-9 && (t - tau).norm() < 1e-9, "{t:?}");
+    }
 }
 
-/// The controllable angle's acceleration, by finite differences of the drag-free plant.
+/// The controllable angle's (the pair frame's pitch) acceleration, by finite differences of the
+/// drag-free plant.
 fn plant_angle_accel(v: &Vehicle, s: &State, speeds: &[f64; 4], pair: Pair) -> f64 {
     let mut v = v.clone();
     v.translational_drag_n_s_m = [0.0; 3];
@@ -71,41 +104,45 @@ fn plant_angle_accel(v: &Vehicle, s: &State, speeds: &[f64; 4], pair: Pair) -> f
                 p.step(speeds, dt / 10.0);
             }
         }
-        let st = p.state();
-        euler_rates(&st.euler(), &st.body_rates)[pair.axis()]
+        let st = pair.frame(&v).state_in(p.state());
+        euler_rates(&st.euler(), &st.body_rates).y
     };
     (rate_at(h) - rate_at(-h)) / (2.0 * h)
 }
 
 #[test]
 fn affine_model_matches_the_plant() {
-    let v = pelican();
-    let inertia = Vector3::from(v.inertia_kg_m2);
-    for pair in [Pair::Pitch13, Pair::Roll24] {
-        for (att, w, u, tau) in [
-            ([0.1, -0.2, 0.7], [0.3, -0.5, 7.0], 12.0, 0.2),
-            ([-0.25, 0.15, -2.0], [-1.0, 0.8, -6.5], 11.0, -0.4),
-            ([0.0, 0.0, 0.0], [0.0, 0.0, 3.0], 12.26, 0.0),
-        ] {
-            let s = State {
-                position: Vector3::zeros(),
-                velocity: Vector3::zeros(),
-                attitude: UnitQuaternion::from_euler_angles(att[0], att[1], att[2]),
-                body_rates: Vector3::from(w),
-            };
-            let speeds = invert_pair(&v, pair, u, tau).speeds;
-            let active = Motor::ALL.map(|m| pair.is_active(m));
-            let (u_real, torque) = wrench(&v, &speeds, &active);
-            let e = s.euler();
-            let rates = euler_rates(&e, &s.body_rates);
-            let (a, b) = affine::model(pair, &inertia, &e, &rates, &s.body_rates, torque.z);
-            let model = a + b * torque[pair.axis()];
-            let fd = plant_angle_accel(&v, &s, &speeds, pair);
-            assert!((u_real - u).abs() < 1e-9);
-            assert!(
-                (model - fd).abs() < 1e-4 * (1.0 + fd.abs()),
-                "{pair:?} model {model} vs finite difference {fd}"
-            );
+    for v in frames() {
+        let inertia = Vector3::from(v.inertia_kg_m2);
+        for pair in [Pair::Motors13, Pair::Motors24] {
+            let f = pair.frame(&v);
+            for (att, w, u, tau) in [
+                ([0.1, -0.2, 0.7], [0.3, -0.5, 7.0], 12.0, 0.2),
+                ([-0.25, 0.15, -2.0], [-1.0, 0.8, -6.5], 11.0, -0.4),
+                ([0.0, 0.0, 0.0], [0.0, 0.0, 3.0], 12.26, 0.0),
+            ] {
+                let s = State {
+                    position: Vector3::zeros(),
+                    velocity: Vector3::zeros(),
+                    attitude: UnitQuaternion::from_euler_angles(att[0], att[1], att[2]),
+                    body_rates: Vector3::from(w),
+                };
+                let speeds = invert_pair(&v, pair, u, tau).speeds;
+                let active = Motor::ALL.map(|m| pair.is_active(m));
+                let (u_real, torque) = wrench(&v, &speeds, &active);
+                let ps = f.state_in(&s);
+                let torque = f.vector_in(&torque);
+                let e = ps.euler();
+                let rates = euler_rates(&e, &ps.body_rates);
+                let (a, b) = affine::model(&inertia, &e, &rates, &ps.body_rates, torque.z);
+                let model = a + b * torque.y;
+                let fd = plant_angle_accel(&v, &s, &speeds, pair);
+                assert!((u_real - u).abs() < 1e-9);
+                assert!(
+                    (model - fd).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "{pair:?} model {model} vs finite difference {fd}"
+                );
+            }
         }
     }
 }

@@ -87,7 +87,7 @@ fn each_motor_torques_the_plant_as_the_geometry_says() {
 fn the_inverses_give_the_asked_wrench_by_the_geometry() {
     let v = pelican();
     let w = v.weight_n();
-    for (pair, axis) in [(Pair::Pitch13, 1), (Pair::Roll24, 0)] {
+    for (pair, axis) in [(Pair::Motors13, 1), (Pair::Motors24, 0)] {
         for tau in [-0.05, 0.0, 0.08] {
             let s = invert_pair(&v, pair, w, tau);
             assert!(!s.saturated);

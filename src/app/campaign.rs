@@ -59,6 +59,9 @@ pub struct RunArgs {
     /// Override a spec key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The vehicle file (e.g. config/x450.toml) in place of the controller configuration's.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -124,7 +127,13 @@ pub fn main(a: CampaignArgs) -> Result<()> {
 }
 
 fn run(a: RunArgs) -> Result<()> {
-    let spec = Spec::load(&a.spec, &a.sets)?;
+    let mut sets: Vec<String> = a
+        .vehicle
+        .iter()
+        .map(|v| super::cli::vehicle_set("controller.vehicle", v))
+        .collect();
+    sets.extend_from_slice(&a.sets);
+    let spec = Spec::load(&a.spec, &sets)?;
     let (shard, count) = resolve_shard(a.shard.as_deref(), a.shard_count, &|k| {
         std::env::var(k).ok()
     })?;

@@ -40,6 +40,10 @@ pub struct DaemonArgs {
     pub tlog: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The vehicle file (e.g. config/x450.toml) in place of the configuration's own (`--vehicle`
+    /// is the vehicle's MAVLink endpoint).
+    #[arg(long, value_name = "FILE")]
+    pub vehicle_file: Option<std::path::PathBuf>,
     /// Keep the parameters a ground station sets (PARAM_SET) in this file, and start from it:
     /// the configuration file, then this file, then `--set`. Written atomically on every change.
     #[arg(long, value_name = "PATH")]
@@ -67,8 +71,15 @@ pub struct DaemonOptions {
 }
 
 pub fn main(a: DaemonArgs) -> anyhow::Result<()> {
-    let (mut cfg, persisted) =
-        DaemonConfig::load_with_params(&a.config, a.params.as_deref(), &a.sets)?;
+    let (mut cfg, persisted) = DaemonConfig::load_with_params(&a.config, a.params.as_deref(), &{
+        let mut sets: Vec<String> = a
+            .vehicle_file
+            .iter()
+            .map(|v| super::cli::vehicle_set("vehicle", v))
+            .collect();
+        sets.extend_from_slice(&a.sets);
+        sets
+    })?;
     if let Some(l) = a.law {
         cfg.supervisor.law = l;
         // As in the demo: the chapter's law flies the landing, the recovery hands over to it.

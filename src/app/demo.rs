@@ -6,7 +6,6 @@ use super::daemon_config::DaemonConfig;
 use super::say;
 use super::sitl::{self, SitlOptions, SitlReport};
 use crate::flight::law::LawKind;
-use crate::flight::motor::Motor;
 use crate::flight::supervisor::Mode;
 use crate::link::{Endpoint, SigningKey, UdpLink};
 use crate::sim::plot::{draw_all, RunSeries};
@@ -41,7 +40,10 @@ pub struct DemoArgs {
     /// whose recovery also flies the landing, primary-axis).
     #[arg(long)]
     pub law: Option<LawKind>,
-    /// The motor that fails (1-4).
+    /// The vehicle file (e.g. config/x450.toml) for both the SITL and the daemon.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
+    /// The motor that fails (1-4), in the vehicle's own numbering.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=4))]
     pub motor: u8,
     #[arg(long, value_enum, default_value = "off")]
@@ -111,7 +113,12 @@ pub fn main(a: DemoArgs) -> anyhow::Result<()> {
 }
 
 async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static str)> {
-    let mut cfg = DaemonConfig::load(&a.config, &[])?;
+    let vsets: Vec<String> = a
+        .vehicle
+        .iter()
+        .map(|v| super::cli::vehicle_set("vehicle", v))
+        .collect();
+    let mut cfg = DaemonConfig::load(&a.config, &vsets)?;
     if let Some(l) = a.law {
         cfg.supervisor.law = l;
         // The chapter's law flies the landing: recovery hands over to it.
@@ -129,13 +136,17 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static
         cfg.supervisor.delay_compensation_ms = 2.0 * a.delay_ms.max(0.0);
     }
     let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
-    let mut scn = SitlScenario::load(&a.scenario, &[])?;
+    let mut scn = SitlScenario::load(&a.scenario, &vsets)?;
     let kind = match a.failure {
         Failure::Off => Some(FailureKind::Off),
         Failure::Prop => Some(FailureKind::Prop),
         Failure::None => None,
     };
-    let motor = Motor::new(a.motor)?;
+    // The vehicle's number names an internal motor through its geometry.
+    let motor =
+        scn.vehicle.geometry().by_number(a.motor).with_context(|| {
+            format!("--motor {}: the vehicle has no motor {}", a.motor, a.motor)
+        })?;
     scn.failures = kind
         .map(|kind| ScheduledFailure {
             t_s: a.hover_s,

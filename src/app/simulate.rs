@@ -35,13 +35,20 @@ pub struct SimArgs {
     /// Override a scenario key, e.g. `--set laws.pid.position_kp=[3,3,3]` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The vehicle file (e.g. config/x450.toml) in place of the configuration's own.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
 }
 
 pub fn main(args: SimArgs) -> anyhow::Result<()> {
     if crate::sim::campaign::replay::ReplayFile::is_one(&args.scenario) {
         return replay(&args);
     }
-    let scenario = Scenario::load_with(&args.scenario, &args.sets)?;
+    let mut sets = args.sets.clone();
+    if let Some(v) = &args.vehicle {
+        sets.insert(0, super::cli::vehicle_set("vehicle", v));
+    }
+    let scenario = Scenario::load_with(&args.scenario, &sets)?;
     tracing::info!(scenario = %scenario.name, pair = scenario.pair().label(), "running");
     let runs: Vec<_> = args
         .controller

@@ -2,6 +2,7 @@
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
 use super::wire::{shutdown_signal, Wire};
 use crate::config::params::{self, Apply, Kind, Param};
+use crate::link::channels::Channels;
 use crate::link::convert::{
     attitude_from_state, esc_failure_flags, esc_info_message, esc_status_message,
     local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
@@ -56,6 +57,9 @@ pub struct SitlArgs {
     pub plant: Option<PathBuf>,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The vehicle file (e.g. config/x450.toml) in place of the configuration's own.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
     /// Send no ESC telemetry at all (ESC_STATUS, ESC_INFO): a vehicle with plain PWM or DShot
     /// without a telemetry wire. Also so when the plant's `esc.enabled` is false.
     #[arg(long)]
@@ -104,7 +108,13 @@ pub struct SitlReport {
 }
 
 pub fn main(a: SitlArgs) -> anyhow::Result<()> {
-    let mut scn = SitlScenario::load(&a.scenario, &a.sets)?;
+    let mut sets: Vec<String> = a
+        .vehicle
+        .iter()
+        .map(|v| super::cli::vehicle_set("vehicle", v))
+        .collect();
+    sets.extend_from_slice(&a.sets);
+    let mut scn = SitlScenario::load(&a.scenario, &sets)?;
     if let Some(p) = &a.plant {
         scn.plant = Some(crate::sim::plant_model::PlantModel::load(p, &[])?);
     }
@@ -389,7 +399,8 @@ impl Sitl {
         match m {
             MavMessage::HIL_ACTUATOR_CONTROLS(a) if !from_gcs => {
                 let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
-                let cmd = speeds_from_actuators(a, omega_max);
+                let mut cmd = speeds_from_actuators(a, omega_max);
+                cmd.speeds = Channels::new(&self.scn.vehicle).from_wire(&cmd.speeds);
                 if cmd.clamped + cmd.nan > 0 {
                     self.bad_actuators += u64::from(cmd.clamped + cmd.nan);
                     tracing::warn!("actuators: {} clamped, {} NaN", cmd.clamped, cmd.nan);
@@ -544,7 +555,11 @@ impl Sitl {
                     self.report.failures.push(e);
                     self.gcs_status(
                         MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("motor {motor} {}", kind.name()),
+                        &format!(
+                            "motor {} {}",
+                            Channels::new(&self.scn.vehicle).number(motor),
+                            kind.name()
+                        ),
                     )
                     .await;
                     if let Some(g) = self.gcs.as_ref() {
@@ -589,6 +604,8 @@ impl Sitl {
         let result = if c.command == MavCmd::MAV_CMD_INJECT_FAILURE {
             match crate::link::convert::injection(c.param1, c.param2, c.param3, c.param4) {
                 Ok(injection) => {
+                    // param3 / param4 name output channels.
+                    let injection = Channels::new(&self.scn.vehicle).injection_in(injection);
                     let ev = self.veh.inject(injection);
                     self.report_events(&ev).await;
                     if let Injection::Signal { .. } = injection {
@@ -790,7 +807,13 @@ impl Sitl {
         }
         let s = *self.veh.measured();
         let esc = self.veh.esc();
-        let (rpm, volt, amp) = (esc.speed_rad_s, esc.voltage_v, esc.current_a);
+        // On the wire in channel order.
+        let ch = Channels::new(&self.scn.vehicle);
+        let (rpm, volt, amp) = (
+            ch.to_wire(&esc.speed_rad_s),
+            ch.to_wire(&esc.voltage_v),
+            ch.to_wire(&esc.current_a),
+        );
         self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s)))
             .await;
         let tel = self.scn.telemetry;
@@ -813,8 +836,8 @@ impl Sitl {
             self.next_esc_info_us = t + (1e6 / tel.esc_info_hz) as u64;
             let info = MavMessage::ESC_INFO(esc_info_message(
                 t,
-                &esc_failure_flags(&esc.failed),
-                &esc.online,
+                &esc_failure_flags(&ch.to_wire(&esc.failed)),
+                &ch.to_wire(&esc.online),
             ));
             self.emit(false, info.clone()).await;
             self.emit(true, info).await;

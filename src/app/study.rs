@@ -15,6 +15,9 @@ pub struct StabilityArgs {
     pub scenario: PathBuf,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The vehicle file (e.g. config/x450.toml) in place of the configuration's own.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
     /// Spin rates (rad/s) for the sweep; each is made the steady spin by scaling Fo_z.
     #[arg(long, value_delimiter = ',', default_value = "3,4,5,5.5,6,7,8,10,12",
           value_parser = super::cli::spin_rad_s)]
@@ -24,9 +27,19 @@ pub struct StabilityArgs {
     pub no_hover: bool,
 }
 
+/// `sets` with `--vehicle` first (so that a `--set vehicle.KEY` still applies on top).
+fn with_vehicle(sets: &[String], vehicle: &Option<PathBuf>) -> Vec<String> {
+    let mut out: Vec<String> = vehicle
+        .iter()
+        .map(|v| super::cli::vehicle_set("vehicle", v))
+        .collect();
+    out.extend_from_slice(sets);
+    out
+}
+
 pub fn stability_main(a: StabilityArgs) -> anyhow::Result<()> {
     for motor in [Motor::ALL[1], Motor::ALL[0]] {
-        let mut s = Scenario::load_with(&a.scenario, &a.sets)?;
+        let mut s = Scenario::load_with(&a.scenario, &with_vehicle(&a.sets, &a.vehicle))?;
         s.failed_motor = motor;
         let spin = stability::steady_spin(&s);
         s.initial.body_rates_rad_s[2] = spin;
@@ -86,6 +99,9 @@ pub struct EnvelopeArgs {
     pub scenario: PathBuf,
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// The vehicle file (e.g. config/x450.toml) in place of the configuration's own.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
     /// Print every case, not only the worst per law and pair.
     #[arg(long)]
     pub all: bool,
@@ -96,14 +112,15 @@ pub struct EnvelopeArgs {
 }
 
 pub fn envelope_main(a: EnvelopeArgs) -> anyhow::Result<()> {
-    let s = Scenario::load_with(&a.scenario, &a.sets)?;
+    let s = Scenario::load_with(&a.scenario, &with_vehicle(&a.sets, &a.vehicle))?;
     if let Some(path) = &a.recovery {
         let grid = s
             .envelope
             .as_ref()
             .and_then(|g| g.recovery.clone())
             .context("the scenario has no [envelope.recovery] table")?;
-        let cfg = crate::app::daemon_config::DaemonConfig::load(path, &[])?;
+        let cfg =
+            crate::app::daemon_config::DaemonConfig::load(path, &with_vehicle(&[], &a.vehicle))?;
         let chapter = |law: crate::flight::law::LawKind| {
             let mut c = cfg.clone();
             c.supervisor.law = law;

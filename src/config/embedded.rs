@@ -85,6 +85,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/case-study-roll.toml"),
     ),
     file(
+        "case-study-x.toml",
+        Kind::Scenario,
+        include_str!("../../config/case-study-x.toml"),
+    ),
+    file(
         "case-study.toml",
         Kind::Scenario,
         include_str!("../../config/case-study.toml"),

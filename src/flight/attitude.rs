@@ -1,9 +1,11 @@
 //! The inner loop both birotor laws share: the desired tilt and thrust from a commanded
 //! acceleration, the θd filter, exact feedback linearisation of the controllable angle and the
-//! propeller-speed inversion of the pair; with its gains and tilt limits.
+//! propeller-speed inversion of the pair; with its gains and tilt limits. It works in the pair
+//! frame (`rotors::PairFrame`): the state it is given is already turned into it, and the
+//! controllable angle is that frame's pitch.
 use super::affine;
 use super::filter::{Filter, FilterConfig};
-use super::rotors::{allocate_pair, invert_pair, CollectiveLimits, Pair};
+use super::rotors::{allocate_pair, invert_pair, CollectiveLimits, Pair, PairFrame};
 use super::state::{euler_rates, State};
 use super::vehicle::Vehicle;
 use crate::config::{non_negative, positive, KeyError, Validate};
@@ -62,7 +64,7 @@ pub struct LawOutput {
     /// Rotor speed commands (rad/s); the inactive pair is 0.
     pub speeds: [f64; 4],
     pub thrust_n: f64,
-    /// The controllable body torque (τθ or τφ).
+    /// The controllable torque (about the pair frame's y axis).
     pub torque_n_m: f64,
     /// Desired controllable angle before and after the filter.
     pub tilt_raw: f64,
@@ -76,7 +78,7 @@ pub struct LawOutput {
 /// The inner loop: desired angle and thrust from μ, filter, PD, feedback linearisation, inversion.
 #[derive(Debug, Clone)]
 pub struct AttitudeLoop {
-    pair: Pair,
+    frame: PairFrame,
     vehicle: Vehicle,
     inertia: Vector3<f64>,
     gains: AttitudeGains,
@@ -96,7 +98,7 @@ impl AttitudeLoop {
         period_s: f64,
     ) -> Self {
         Self {
-            pair,
+            frame: pair.frame(vehicle),
             vehicle: vehicle.clone(),
             inertia: Vector3::from(vehicle.inertia_kg_m2),
             gains,
@@ -108,7 +110,11 @@ impl AttitudeLoop {
     }
 
     pub fn pair(&self) -> Pair {
-        self.pair
+        self.frame.pair
+    }
+
+    pub fn frame(&self) -> &PairFrame {
+        &self.frame
     }
 
     pub fn filter(&self) -> &Filter {
@@ -126,36 +132,27 @@ impl AttitudeLoop {
         let down = (mu.z - g).min(-self.min_lift);
         let u = m * (mu.x * mu.x + mu.y * mu.y + down * down).sqrt();
         let (s, c) = psi.sin_cos();
-        let tilt = match self.pair {
-            Pair::Pitch13 => ((mu.x * c + mu.y * s) / down).atan(),
-            Pair::Roll24 => ((m / u) * (mu.y * c - mu.x * s)).clamp(-1.0, 1.0).asin(),
-        };
+        let tilt = ((mu.x * c + mu.y * s) / down).atan();
         (u, tilt.clamp(-self.max_tilt, self.max_tilt))
     }
 
+    /// One step from μ; `state` in the pair frame (`PairFrame::state_in`).
     pub fn step(&mut self, mu: &Vector3<f64>, state: &State) -> LawOutput {
         let euler = state.euler();
         let rates = euler_rates(&euler, &state.body_rates);
-        let axis = self.pair.axis();
+        let axis = 1;
         let (u, tilt_raw) = self.thrust_and_tilt(mu, euler.z);
         let d = self.filter.step(tilt_raw);
         let e = d.y - euler[axis];
         let de = d.dy - rates[axis];
         let v = d.ddy + self.gains.kd * de + self.gains.kp * e;
         let ratio = self.vehicle.torque_coefficient_n_m_s2 / self.vehicle.thrust_coefficient_n_s2;
-        let tau_psi = self.pair.spin_sign() * ratio * u;
-        let (a, b) = affine::model(
-            self.pair,
-            &self.inertia,
-            &euler,
-            &rates,
-            &state.body_rates,
-            tau_psi,
-        );
+        let tau_psi = self.frame.spin_sign() * ratio * u;
+        let (a, b) = affine::model(&self.inertia, &euler, &rates, &state.body_rates, tau_psi);
         let tau = (v - a) / b;
         let (inv, u, tau) = match &self.collective {
-            Some(c) => allocate_pair(&self.vehicle, self.pair, u, tau, c),
-            None => (invert_pair(&self.vehicle, self.pair, u, tau), u, tau),
+            Some(c) => allocate_pair(&self.vehicle, self.frame.pair, u, tau, c),
+            None => (invert_pair(&self.vehicle, self.frame.pair, u, tau), u, tau),
         };
         LawOutput {
             speeds: inv.speeds,

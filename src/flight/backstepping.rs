@@ -1,5 +1,5 @@
 //! Backstepping law, chapter (2.15)–(2.20), SPEC §5: the planar part is designed along the one
-//! horizontal direction the pair can push, β = [cos χ, sin χ], χ = ψ (1+3) or ψ + π/2 (2+4).
+//! horizontal direction the pair can push, β = [cos ψ, sin ψ] with ψ the pair frame's yaw.
 use super::attitude::{AttitudeGains, AttitudeLoop, LawOutput, TiltLimits};
 use super::filter::FilterConfig;
 use super::reference::Reference;
@@ -38,7 +38,6 @@ pub struct BacksteppingLaw {
     k_alpha: f64,
     kp_z: f64,
     kd_z: f64,
-    heading_offset: f64,
     pub(crate) inner: AttitudeLoop,
 }
 
@@ -55,20 +54,18 @@ impl BacksteppingLaw {
             k_alpha: g.k_alpha,
             kp_z: g.altitude_kp,
             kd_z: g.altitude_kd,
-            heading_offset: match pair {
-                Pair::Pitch13 => 0.0,
-                Pair::Roll24 => std::f64::consts::FRAC_PI_2,
-            },
             inner: AttitudeLoop::new(pair, vehicle, g.attitude, &g.filter, limits, period_s),
         }
     }
 
+    /// One step; `state` in the body frame.
     pub fn step(&mut self, state: &State, r: &Reference) -> LawOutput {
+        let state = &self.inner.frame().state_in(state);
         let e = r.position - state.position;
         let de = r.velocity - state.velocity;
         let euler = state.euler();
         let psi_rate = euler_rates(&euler, &state.body_rates).z;
-        let (s, c) = (euler.z + self.heading_offset).sin_cos();
+        let (s, c) = euler.z.sin_cos();
         let (kv, ka) = (self.k_upsilon, self.k_alpha);
         let along = e.x * c + e.y * s;
         // (2.19), (2.20), (2.17)

@@ -5,6 +5,7 @@ pub mod backstepping;
 pub mod clock;
 pub mod detector;
 pub mod filter;
+pub mod geometry;
 pub mod law;
 pub mod motor;
 pub mod pid;

@@ -51,7 +51,9 @@ impl PidLaw {
         }
     }
 
+    /// One step; `state` in the body frame.
     pub fn step(&mut self, state: &State, r: &Reference) -> LawOutput {
+        let state = &self.inner.frame().state_in(state);
         // (2.12): μ = p̈d + Kp·ep + Kd·ėp
         let e = r.position - state.position;
         let de = r.velocity - state.velocity;

@@ -300,7 +300,7 @@ impl QuadController {
         let mix = QuadMix::new(&self.vehicle, u, tau);
         let a = mix.thrust;
         let room = a.min(max_squared_speed(&self.vehicle) - a).max(0.0);
-        let need = mix.roll.abs().max(mix.pitch.abs());
+        let need = mix.pair24.abs().max(mix.pair13.abs());
         if need <= room {
             return false;
         }
@@ -315,10 +315,10 @@ impl QuadController {
     /// (the mixer of `invert_quad`); (0, 0) when roll and pitch already saturate.
     fn yaw_torque_range(&self, u: f64, tau: &Vector3<f64>) -> (f64, f64) {
         let wmax2 = max_squared_speed(&self.vehicle);
-        let base = QuadMix::new(&self.vehicle, u, tau).squared_without_yaw();
+        let mix = QuadMix::new(&self.vehicle, u, tau);
         // s_i = base_i + sign_i·y: the y that keep each s_i within [0, ω_max²].
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (base, sign) in base.into_iter().zip(QuadMix::YAW_SIGN) {
+        for (base, sign) in mix.squared_without_yaw().into_iter().zip(mix.yaw_sign()) {
             let (y0, y1) = if sign > 0.0 {
                 (-base, wmax2 - base)
             } else {

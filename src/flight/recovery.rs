@@ -12,7 +12,7 @@
 //! gained), bounded so the spin it drives stays in the laws' range. The chapter's law takes over
 //! once tilt, rates and spin are inside its basin (`Handover`).
 use super::motor::Motor;
-use super::rotors::{allocate_pair, CollectiveLimits, Pair, PairSpeeds};
+use super::rotors::{allocate_pair, CollectiveLimits, Pair, PairFrame, PairSpeeds};
 use super::state::State;
 use super::vehicle::Vehicle;
 use crate::config::{in_range, non_negative, positive, positive_duration, KeyError, Validate};
@@ -135,35 +135,36 @@ pub struct RecoveryOutput {
 /// milliseconds, which the failure's control period cannot spare.
 #[derive(Debug, Clone)]
 pub struct GainSchedule {
-    pair: Pair,
+    frame: PairFrame,
     step: f64,
     gains: Arc<[V5]>,
 }
 
 impl GainSchedule {
     pub fn new(cfg: &RecoveryConfig, vehicle: &Vehicle, pair: Pair, period_s: f64) -> Self {
+        let frame = pair.frame(vehicle);
         let n = (cfg.spin_max_rad_s / cfg.spin_step_rad_s).ceil() as usize + 1;
         let gains: Vec<V5> = (0..n)
             .map(|k| {
-                let r = pair.spin_sign() * k as f64 * cfg.spin_step_rad_s;
-                lqr_gain(cfg, vehicle, pair, r, period_s)
+                let r = frame.spin_sign() * k as f64 * cfg.spin_step_rad_s;
+                lqr_gain(cfg, vehicle, &frame, r, period_s)
             })
             .collect();
         Self {
-            pair,
+            frame,
             step: cfg.spin_step_rad_s,
             gains: gains.into(),
         }
     }
 
     pub fn pair(&self) -> Pair {
-        self.pair
+        self.frame.pair
     }
 
     /// The gain at the measured spin (its component along the pair's own spin sense), linear
     /// between the scheduled points.
     fn at(&self, spin: f64) -> V5 {
-        let s = (spin * self.pair.spin_sign()).max(0.0) / self.step;
+        let s = (spin * self.frame.spin_sign()).max(0.0) / self.step;
         let k = (s.floor() as usize).min(self.gains.len() - 1);
         let f = (s - k as f64).clamp(0.0, 1.0);
         match self.gains.get(k + 1) {
@@ -176,7 +177,7 @@ impl GainSchedule {
 /// The scheduled regulator and its small state (the believed torque in effect).
 #[derive(Debug, Clone)]
 pub struct Recovery {
-    pair: Pair,
+    frame: PairFrame,
     vehicle: Vehicle,
     cfg: RecoveryConfig,
     limits: CollectiveLimits,
@@ -199,7 +200,7 @@ impl Recovery {
         period_s: f64,
     ) -> Self {
         Self {
-            pair: gains.pair(),
+            frame: gains.frame,
             vehicle: vehicle.clone(),
             cfg: *cfg,
             limits: *limits,
@@ -213,7 +214,7 @@ impl Recovery {
     }
 
     pub fn pair(&self) -> Pair {
-        self.pair
+        self.frame.pair
     }
 
     /// Hold this vertical speed instead (NED, positive down): the safety monitor's descent.
@@ -309,20 +310,20 @@ impl Recovery {
         let v = &self.vehicle;
         // Below the laws' spin the collective is raised to spin up sooner (the yaw torque is
         // (ρc/ρu)·u): the spin is what lets the pair's one torque reach the tumble.
-        let spinning = w.z * self.pair.spin_sign() >= self.cfg.handover.min_spin_rad_s;
+        let spinning = w.z * self.frame.spin_sign() >= self.cfg.handover.min_spin_rad_s;
         let u = if spinning {
             u
         } else {
             u.max(self.cfg.spin_up_fraction * v.weight_n())
         };
-        let (speeds, u, tau) = allocate_pair(v, self.pair, u, tau_cmd, &self.limits);
+        let (speeds, u, tau) = allocate_pair(v, self.frame.pair, u, tau_cmd, &self.limits);
         // The torque in effect follows the command through the motors' lag.
         let a = self.period_s / self.cfg.motor_time_constant_s;
         self.torque += (tau - self.torque) * a.min(1.0);
         let h = &self.cfg.handover;
         let inside = (-d.z).clamp(-1.0, 1.0).acos() <= h.max_tilt_deg.to_radians()
             && w.xy().norm() <= h.max_rate_rad_s
-            && w.z * self.pair.spin_sign() >= h.min_spin_rad_s;
+            && w.z * self.frame.spin_sign() >= h.min_spin_rad_s;
         self.inside_s = if inside {
             self.inside_s + self.period_s
         } else {
@@ -338,15 +339,15 @@ impl Recovery {
 
     /// The motors the recovery flies.
     pub fn motors(&self) -> (Motor, Motor) {
-        self.pair.motors()
+        self.frame.pair.motors()
     }
 }
 
 /// The discrete LQR gain of the spinning body linearised about level at spin `r`:
 /// state [gx, gy, ωx, ωy, τ] with ġx = ωy·(−gz) + r·gy, ġy = −ωx·(−gz) − r·gx (gz ≈ −1), Euler's
 /// equations with rotational drag, and the torque lagging its command by the motor time constant.
-fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V5 {
-    let (ad, bd, q) = discounted_model(cfg, v, pair, r, dt);
+fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, frame: &PairFrame, r: f64, dt: f64) -> V5 {
+    let (ad, bd, q) = discounted_model(cfg, v, frame, r, dt);
     let rw = cfg.torque_weight;
     // The structure-preserving doubling algorithm (Chu, Fan & Lin 2005): H_k converges to the
     // Riccati solution quadratically, about 20 doublings where the plain iteration needs ~20,000
@@ -376,7 +377,7 @@ fn lqr_gain(cfg: &RecoveryConfig, v: &Vehicle, pair: Pair, r: f64, dt: f64) -> V
 fn discounted_model(
     cfg: &RecoveryConfig,
     v: &Vehicle,
-    pair: Pair,
+    frame: &PairFrame,
     r: f64,
     dt: f64,
 ) -> (M5, V5, M5) {
@@ -392,10 +393,10 @@ fn discounted_model(
     a[(2, 3)] = (iy - iz) * r / ix;
     a[(3, 2)] = (iz - ix) * r / iy;
     a[(3, 3)] = -dy / iy;
-    match pair.axis() {
-        0 => a[(2, 4)] = 1.0 / ix,
-        _ => a[(3, 4)] = 1.0 / iy,
-    }
+    // The pair's torque acts along its torque axis (on the "+", exactly x or y).
+    let t = frame.torque_axis();
+    a[(2, 4)] = t.x / ix;
+    a[(3, 4)] = t.y / iy;
     a[(4, 4)] = -1.0 / tm;
     a[(4, 5)] = 1.0 / tm;
     // exp([[A, B], [0, 0]]·dt) = [[Ad, Bd], [0, 1]].
@@ -507,7 +508,7 @@ mod tests {
                 max_tilt < 60f64.to_radians(),
                 "motor {failed}: max tilt {max_tilt}"
             );
-            let spin = s.body_rates.z * pair.spin_sign();
+            let spin = s.body_rates.z * pair.frame(&v).spin_sign();
             assert!((3.0..12.0).contains(&spin), "motor {failed}: spin {spin}");
         }
     }
@@ -518,9 +519,10 @@ mod tests {
         let v = vehicle();
         let c = cfg();
         for r in [0.0, 3.0, 7.0, 12.0] {
-            let k = lqr_gain(&c, &v, Pair::Pitch13, r, 0.01);
+            let f = Pair::Motors13.frame(&v);
+            let k = lqr_gain(&c, &v, &f, r, 0.01);
             // The same discrete model, iterated plainly to convergence.
-            let (ad, bd, q) = discounted_model(&c, &v, Pair::Pitch13, r, 0.01);
+            let (ad, bd, q) = discounted_model(&c, &v, &f, r, 0.01);
             let mut p = q;
             let mut plain = V5::zeros();
             for _ in 0..100_000 {

@@ -426,7 +426,7 @@ impl Supervisor {
             stale: StaleRung::Fresh,
             quad_landing: None,
             schedules: cfg.recovery.as_ref().map(|r| {
-                [Pair::Pitch13, Pair::Roll24].map(|p| GainSchedule::new(r, vehicle, p, period_s))
+                [Pair::Motors13, Pair::Motors24].map(|p| GainSchedule::new(r, vehicle, p, period_s))
             }),
             cfg,
         }
@@ -765,8 +765,8 @@ impl Supervisor {
     fn recovery(&self, pair: Pair) -> Option<Recovery> {
         let (cfg, [pitch, roll]) = (self.cfg.recovery.as_ref()?, self.schedules.as_ref()?);
         let gains = match pair {
-            Pair::Pitch13 => pitch,
-            Pair::Roll24 => roll,
+            Pair::Motors13 => pitch,
+            Pair::Motors24 => roll,
         };
         Some(Recovery::new(
             cfg,
@@ -873,12 +873,12 @@ impl Supervisor {
                     let (first, handover) = self.first_law();
                     let mut law = Law::new(first, &self.laws, &self.vehicle, e.pair, self.period_s);
                     // Bumpless: the law's desired angle starts where the vehicle is.
-                    let axis = e.pair.axis();
-                    let euler = state.euler();
-                    let rates = euler_rates(&euler, &state.body_rates);
-                    law.attitude_loop()
-                        .filter_mut()
-                        .start_at(euler[axis], rates[axis]);
+                    // (the controllable angle: the pair frame's pitch)
+                    let inner = law.attitude_loop();
+                    let st = inner.frame().state_in(state);
+                    let euler = st.euler();
+                    let rates = euler_rates(&euler, &st.body_rates);
+                    inner.filter_mut().start_at(euler.y, rates.y);
                     ev.push(Event::Recovered {
                         tilt_rad: state.tilt(),
                         spin_rad_s: state.body_rates.z,

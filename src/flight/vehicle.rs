@@ -1,9 +1,29 @@
 //! Vehicle parameters (SPEC §2), read from the vehicle file (`config/pelican.toml`).
+use super::geometry::{FrameSpec, Geometry};
 use crate::config::{all_non_negative, all_positive, positive, KeyError, Validate};
 use serde::{Deserialize, Serialize};
 
+/// The vehicle file as written; `Vehicle` is it with the geometry resolved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+struct VehicleFile {
+    name: String,
+    mass_kg: f64,
+    gravity_m_s2: f64,
+    inertia_kg_m2: [f64; 3],
+    arm_length_m: f64,
+    thrust_coefficient_n_s2: f64,
+    torque_coefficient_n_m_s2: f64,
+    max_rotor_speed_rad_s: f64,
+    translational_drag_n_s_m: [f64; 3],
+    rotational_drag_n_m_s: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    frame: Option<FrameSpec>,
+    esc: Esc,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "VehicleFile", into = "VehicleFile")]
 pub struct Vehicle {
     pub name: String,
     pub mass_kg: f64,
@@ -20,7 +40,52 @@ pub struct Vehicle {
     pub translational_drag_n_s_m: [f64; 3],
     /// Fo, diagonal.
     pub rotational_drag_n_m_s: [f64; 3],
+    /// `[frame]`: none is the chapter's "+" and numbering (`flight::geometry`).
+    pub frame: Option<FrameSpec>,
     pub esc: Esc,
+    /// `frame` resolved; after changing `frame` or `arm_length_m` call `resolve`.
+    geometry: Result<Geometry, KeyError>,
+}
+
+impl From<VehicleFile> for Vehicle {
+    fn from(f: VehicleFile) -> Self {
+        let mut v = Vehicle {
+            name: f.name,
+            mass_kg: f.mass_kg,
+            gravity_m_s2: f.gravity_m_s2,
+            inertia_kg_m2: f.inertia_kg_m2,
+            arm_length_m: f.arm_length_m,
+            thrust_coefficient_n_s2: f.thrust_coefficient_n_s2,
+            torque_coefficient_n_m_s2: f.torque_coefficient_n_m_s2,
+            max_rotor_speed_rad_s: f.max_rotor_speed_rad_s,
+            translational_drag_n_s_m: f.translational_drag_n_s_m,
+            rotational_drag_n_m_s: f.rotational_drag_n_m_s,
+            frame: f.frame,
+            esc: f.esc,
+            geometry: Ok(Geometry::chapter(f.arm_length_m)),
+        };
+        v.resolve();
+        v
+    }
+}
+
+impl From<Vehicle> for VehicleFile {
+    fn from(v: Vehicle) -> Self {
+        VehicleFile {
+            name: v.name,
+            mass_kg: v.mass_kg,
+            gravity_m_s2: v.gravity_m_s2,
+            inertia_kg_m2: v.inertia_kg_m2,
+            arm_length_m: v.arm_length_m,
+            thrust_coefficient_n_s2: v.thrust_coefficient_n_s2,
+            torque_coefficient_n_m_s2: v.torque_coefficient_n_m_s2,
+            max_rotor_speed_rad_s: v.max_rotor_speed_rad_s,
+            translational_drag_n_s_m: v.translational_drag_n_s_m,
+            rotational_drag_n_m_s: v.rotational_drag_n_m_s,
+            frame: v.frame,
+            esc: v.esc,
+        }
+    }
 }
 
 /// Motor and ESC electrical model: what current a healthy motor draws at a given speed.
@@ -34,6 +99,34 @@ pub struct Esc {
 }
 
 impl Vehicle {
+    /// Where the rotors are and what they are called. A vehicle whose `[frame]` is invalid never
+    /// passes `validate`; until it is checked it answers with the chapter's "+".
+    pub fn geometry(&self) -> &Geometry {
+        static CHAPTER: std::sync::OnceLock<Geometry> = std::sync::OnceLock::new();
+        match &self.geometry {
+            Ok(g) => g,
+            Err(_) => CHAPTER.get_or_init(|| Geometry::chapter(0.21)),
+        }
+    }
+
+    /// Re-resolve the geometry after a change of `frame` or `arm_length_m`.
+    pub fn resolve(&mut self) {
+        self.geometry = Geometry::resolve(self.frame.as_ref(), self.arm_length_m);
+    }
+
+    /// Every arm scaled by `k` (the plant-versus-controller mismatch).
+    pub fn scale_arms(&mut self, k: f64) {
+        self.arm_length_m *= k;
+        if let Some(list) = self.frame.as_mut().and_then(|f| f.rotors.as_mut()) {
+            for r in list {
+                if let Some(a) = r.arm_length_m.as_mut() {
+                    *a *= k;
+                }
+            }
+        }
+        self.resolve();
+    }
+
     pub fn weight_n(&self) -> f64 {
         self.mass_kg * self.gravity_m_s2
     }
@@ -60,6 +153,9 @@ impl Validate for Vehicle {
             ));
         }
         positive("arm_length_m", self.arm_length_m)?;
+        if let Err(e) = &self.geometry {
+            return Err(e.clone());
+        }
         positive("thrust_coefficient_n_s2", self.thrust_coefficient_n_s2)?;
         positive("torque_coefficient_n_m_s2", self.torque_coefficient_n_m_s2)?;
         positive("max_rotor_speed_rad_s", self.max_rotor_speed_rad_s)?;

@@ -9,6 +9,7 @@
 //! - [`convert`]: MAVLink messages ↔ [`crate::flight::state::State`], actuators, ESC telemetry.
 //!
 //! Messages are the `ardupilotmega` dialect's (it includes `common`), used as they are.
+pub mod channels;
 pub mod codec;
 pub mod convert;
 pub mod endpoint;

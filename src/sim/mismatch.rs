@@ -73,7 +73,7 @@ impl Factors {
         p.inertia_kg_m2 = v.inertia_kg_m2.map(|i| i * self.inertia);
         p.thrust_coefficient_n_s2 *= self.thrust;
         p.torque_coefficient_n_m_s2 *= self.torque;
-        p.arm_length_m *= self.arm;
+        p.scale_arms(self.arm);
         p.translational_drag_n_s_m = v
             .translational_drag_n_s_m
             .map(|d| d * self.translational_drag);

@@ -85,7 +85,7 @@ pub struct Sim {
 
 impl Sim {
     pub fn new(s: &Scenario, kind: LawKind) -> Self {
-        let pair = s.pair();
+        let pair = s.pair().pair;
         let initial = s.initial.state();
         let mut plant = Plant::new(s.vehicle.clone(), initial, s.ground);
         plant.set_health(s.failed_motor.index(), MotorHealth::Off);

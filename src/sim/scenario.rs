@@ -3,7 +3,7 @@ use crate::config::{finite, positive, ConfigError, KeyError, Validate};
 use crate::flight::law::LawsConfig;
 use crate::flight::motor::Motor;
 use crate::flight::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
-use crate::flight::rotors::Pair;
+use crate::flight::rotors::{Pair, PairFrame};
 use crate::flight::state::State;
 use crate::flight::vehicle::Vehicle;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -244,7 +244,8 @@ impl Scenario {
         crate::config::load_with(path, sets)
     }
 
-    pub fn pair(&self) -> Pair {
-        Pair::surviving(self.failed_motor)
+    /// The pair left flying, on this scenario's vehicle.
+    pub fn pair(&self) -> PairFrame {
+        Pair::surviving(self.failed_motor).frame(&self.vehicle)
     }
 }

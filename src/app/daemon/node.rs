@@ -16,6 +16,7 @@ use crate::flight::state::State;
 use crate::flight::supervisor::{
     Command, Event, Events, LandNow, Mode, NominalRole, StaleRung, Supervisor, Termination,
 };
+use crate::link::channels::Channels;
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
     esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
@@ -152,6 +153,8 @@ struct Peer {
 
 pub struct Node {
     cfg: DaemonConfig,
+    /// Internal motors ↔ channels ↔ the vehicle's numbering.
+    channels: Channels,
     lockstep: bool,
     record: bool,
     sup: Supervisor,
@@ -226,7 +229,9 @@ fn loud(n: u64) -> bool {
 /// The CRITICAL text for the failure that starts birotor flight, naming the law that flies:
 /// "motor 2 failed, 4 off: 1+3, backstepping->pid". ASCII, because ground stations (pymavlink
 /// too) read STATUSTEXT as ASCII; 50 bytes, and the longest fits.
+/// Motors are named in the vehicle's own numbering (`link::channels`).
 fn failure_text(
+    ch: &Channels,
     motor: Motor,
     off: Motor,
     pair: Pair,
@@ -237,7 +242,11 @@ fn failure_text(
         Some(h) => format!("{}->{}", h.name(), law.name()),
         None => law.name().to_string(),
     };
-    format!("motor {motor} failed, {off} off: {}, {laws}", pair.label())
+    let (motor, off) = (ch.number(motor), ch.number(off));
+    format!(
+        "motor {motor} failed, {off} off: {}, {laws}",
+        ch.pair_label(pair)
+    )
 }
 
 /// Bit pattern of a state, to tell a lockstep re-send (same stamp, same content) from a new one.
@@ -260,6 +269,7 @@ impl Node {
     pub fn new(cfg: DaemonConfig, lockstep: bool, record: bool) -> Self {
         let period_s = cfg.period_s();
         Self {
+            channels: Channels::new(&cfg.vehicle),
             sup: cfg.supervisor(),
             clock: VehicleClock::new(&cfg.clock, period_s),
             lockstep,
@@ -514,28 +524,35 @@ impl Node {
                 }
             }
             MavMessage::ESC_STATUS(e) => match esc_status_from_message(e) {
-                Ok(s) => self.on_esc(&s, now, out),
+                Ok(s) => {
+                    let s = self.channels.esc_status_in(s);
+                    self.on_esc(&s, now, out)
+                }
                 Err(e) => self.esc_rejected(e),
             },
-            MavMessage::ESC_INFO(e) => match esc_info_from_message(e) {
-                Ok(i) => match self.clock.esc(i.time_usec, self.wall_elapsed(now)) {
-                    Some(t) => {
-                        self.counters.esc_ok += 1;
-                        let flags = EscFlags {
-                            time_us: t,
-                            failure_flags: i.failure_flags,
-                            online: i.online,
-                        };
-                        let ev = self.sup.on_esc_flags(&flags);
-                        self.events(&ev, out);
-                    }
-                    None => self.esc_time_rejected(i.time_usec),
-                },
-                Err(e) => self.esc_rejected(e),
-            },
+            MavMessage::ESC_INFO(e) => {
+                match esc_info_from_message(e).map(|i| self.channels.esc_info_in(i)) {
+                    Ok(i) => match self.clock.esc(i.time_usec, self.wall_elapsed(now)) {
+                        Some(t) => {
+                            self.counters.esc_ok += 1;
+                            let flags = EscFlags {
+                                time_us: t,
+                                failure_flags: i.failure_flags,
+                                online: i.online,
+                            };
+                            let ev = self.sup.on_esc_flags(&flags);
+                            self.events(&ev, out);
+                        }
+                        None => self.esc_time_rejected(i.time_usec),
+                    },
+                    Err(e) => self.esc_rejected(e),
+                }
+            }
             MavMessage::ESC_TELEMETRY_1_TO_4(e) => {
                 // It carries no time stamp: it counts as of the newest accepted state.
-                let s = esc_status_from_telemetry_1_to_4(e, self.vehicle_us);
+                let s = self
+                    .channels
+                    .esc_status_in(esc_status_from_telemetry_1_to_4(e, self.vehicle_us));
                 self.on_esc(&s, now, out);
             }
             MavMessage::COMMAND_LONG(c) => {
@@ -702,7 +719,7 @@ impl Node {
         let omega_max = self.cfg.vehicle.max_rotor_speed_rad_s;
         let msg = MavMessage::HIL_ACTUATOR_CONTROLS(actuators_from_speeds(
             t,
-            &cmd.speeds,
+            &self.channels.to_wire(&cmd.speeds),
             omega_max,
             cmd.armed,
             self.lockstep,
@@ -1022,8 +1039,9 @@ impl Node {
                     self.counters.cmd_other += 1;
                     return;
                 }
+                // param3 is the motor's output channel, as for the vehicle.
                 let motor = (c.param1 == 101.0 && c.param2 == 1.0 && c.param3.fract() == 0.0)
-                    .then(|| Motor::new(c.param3 as u8).ok())
+                    .then(|| self.channels.motor_on_channel(c.param3 as u8))
                     .flatten()
                     .filter(|_| (1.0..=4.0).contains(&c.param3));
                 if !self.cfg.gcs.allow_rehearsal {
@@ -1036,7 +1054,8 @@ impl Node {
                 } else if let Some(m) = motor {
                     match self.sup.rehearse_failure(m) {
                         Some(ev) => {
-                            let t = format!("rehearsal: motor {m} treated as failed");
+                            let n = self.channels.number(m);
+                            let t = format!("rehearsal: motor {n} treated as failed");
                             answer(self, MAV_RESULT_ACCEPTED, MAV_SEVERITY_CRITICAL, &t);
                             self.events(&ev, out);
                         }
@@ -1078,7 +1097,7 @@ impl Node {
                     MSG_AUTOPILOT_VERSION => out.push(g, autopilot_version(capabilities())),
                     MSG_HEARTBEAT => self.heartbeat(out),
                     MSG_ACTUATOR_OUTPUT_STATUS => {
-                        let speeds = self.sup.last_command().speeds;
+                        let speeds = self.channels.to_wire(&self.sup.last_command().speeds);
                         out.push(
                             g,
                             MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(
@@ -1260,10 +1279,12 @@ impl Node {
                     handover,
                 } => {
                     let s = match (off, pair) {
-                        (Some(o), Some(p)) => failure_text(detection.motor, o, p, law, handover),
+                        (Some(o), Some(p)) => {
+                            failure_text(&self.channels, detection.motor, o, p, law, handover)
+                        }
                         _ => format!(
                             "motor {} failed ({})",
-                            detection.motor,
+                            self.channels.number(detection.motor),
                             detection.cause.name()
                         ),
                     };
@@ -1271,7 +1292,7 @@ impl Node {
                     // Which cue saw it (the failure text has no room left for it).
                     let by = format!(
                         "motor {} detected by {}",
-                        detection.motor,
+                        self.channels.number(detection.motor),
                         detection.cause.name()
                     );
                     out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
@@ -1298,7 +1319,8 @@ impl Node {
                 Event::Terminated(why) => {
                     let s = match why {
                         Termination::FlyingMotorFailed(m) => {
-                            format!("TERMINATE: motor {m} failed in birotor")
+                            let n = self.channels.number(m);
+                            format!("TERMINATE: motor {n} failed in birotor")
                         }
                         Termination::Tilt => "TERMINATE: tilt limit".to_string(),
                         Termination::Safety(r) => format!("TERMINATE: safety ({})", r.name()),
@@ -1439,7 +1461,7 @@ impl Node {
         if self.accepted_at.is_none() || self.streams.actuator_status_hz.is_none() {
             return;
         }
-        let speeds = self.sup.last_command().speeds;
+        let speeds = self.channels.to_wire(&self.sup.last_command().speeds);
         out.push(
             Dest::Link(LinkName::Gcs),
             MavMessage::ACTUATOR_OUTPUT_STATUS(actuator_output_status(
@@ -1542,23 +1564,46 @@ mod tests {
     #[test]
     fn the_failure_text_names_the_flying_laws_and_fits_a_statustext() {
         let [m1, m2, _, m4] = Motor::ALL;
+        let cfg = DaemonConfig::load(std::path::Path::new("config/daemon.toml"), &[])
+            .expect("daemon.toml");
+        let ch = Channels::new(&cfg.vehicle);
         let t = failure_text(
+            &ch,
             m2,
             m4,
-            Pair::Pitch13,
+            Pair::Motors13,
             LawKind::Pid,
             Some(LawKind::Backstepping),
         );
         assert_eq!(t, "motor 2 failed, 4 off: 1+3, backstepping->pid");
-        let t = failure_text(m1, m1.opposite(), Pair::Roll24, LawKind::Backstepping, None);
+        let t = failure_text(
+            &ch,
+            m1,
+            m1.opposite(),
+            Pair::Motors24,
+            LawKind::Backstepping,
+            None,
+        );
         assert_eq!(t, "motor 1 failed, 3 off: 2+4, backstepping");
+        // On an X in PX4's order the same failure is named as PX4 numbers it: internal 2 is
+        // front-left (PX4 3), its opposite rear-right (4), and 1+3 fly (PX4 2 and 1).
+        let mut x = cfg.clone();
+        x.vehicle.frame = Some(crate::flight::geometry::FrameSpec {
+            kind: Some(crate::flight::geometry::FrameKind::X),
+            order: Some(crate::flight::geometry::MotorOrder::Px4),
+            ..Default::default()
+        });
+        x.vehicle.resolve();
+        let xch = Channels::new(&x.vehicle);
+        let t = failure_text(&xch, m2, m4, Pair::Motors13, LawKind::Backstepping, None);
+        assert_eq!(t, "motor 3 failed, 4 off: 1+2, backstepping");
         for m in Motor::ALL {
             for (law, handover) in [
                 (LawKind::Pid, Some(LawKind::Backstepping)),
                 (LawKind::Pid, None),
                 (LawKind::Backstepping, None),
             ] {
-                let t = failure_text(m, m.opposite(), Pair::surviving(m), law, handover);
+                let t = failure_text(&ch, m, m.opposite(), Pair::surviving(m), law, handover);
                 assert!(t.len() <= 50, "{t:?} is {} bytes", t.len());
             }
         }

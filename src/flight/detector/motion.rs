@@ -129,16 +129,14 @@ pub struct MotionCue {
 impl MotionCue {
     pub fn new(cfg: &MotionCueConfig, v: &Vehicle) -> Self {
         let inertia = Vector3::from(v.inertia_kg_m2);
-        let lr = v.arm_length_m * v.thrust_coefficient_n_s2;
         let c = v.torque_coefficient_n_m_s2;
-        // Torque of each motor per unit ω² (SPEC §2), over the inertia.
-        let columns = [
-            Vector3::new(0.0, -lr, c),
-            Vector3::new(lr, 0.0, -c),
-            Vector3::new(0.0, lr, c),
-            Vector3::new(-lr, 0.0, -c),
-        ]
-        .map(|t| t.component_div(&inertia));
+        // Torque of each motor per unit ω² (SPEC §2), over the inertia, from the vehicle's
+        // geometry (on the chapter's "+": 1 −pitch, 3 +pitch, 2 +roll, 4 −roll).
+        let columns = v.geometry().rotors.map(|r| {
+            let lr = r.arm_m * v.thrust_coefficient_n_s2;
+            let [tx, ty] = r.torque_dir();
+            Vector3::new(lr * tx, lr * ty, c * r.spin.sign()).component_div(&inertia)
+        });
         Self {
             cfg: cfg.clone(),
             inertia,
