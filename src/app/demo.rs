@@ -6,7 +6,9 @@ use super::daemon_config::DaemonConfig;
 use super::say;
 use super::sitl::{self, SitlOptions, SitlReport};
 use crate::flight::law::LawKind;
+use crate::flight::motor::Motor;
 use crate::flight::supervisor::Mode;
+use crate::link::channels::Channels;
 use crate::link::{Endpoint, SigningKey, UdpLink};
 use crate::sim::plot::{draw_all, RunSeries};
 use crate::sim::vehicle::{FailureKind, ScheduledFailure, SitlScenario, VehicleEvent};
@@ -81,6 +83,10 @@ pub struct Summary {
     pub landing_error_m: Option<f64>,
     pub touchdown_speed_m_s: Option<f64>,
     pub max_tilt_deg: f64,
+    /// The motor the daemon detected, and the motors stopped 2 s after the failure (the failed
+    /// one and its opposite), in the vehicle's numbering.
+    pub detected_motor: Option<u8>,
+    pub stopped_motors: Vec<u8>,
     pub vehicle_time_s: f64,
     pub wall_time_s: f64,
 }
@@ -88,8 +94,8 @@ pub struct Summary {
 pub fn main(a: DemoArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let rt = super::runtime()?;
-    let (s, d, law) = rt.block_on(fly(&a))?;
-    let summary = summarise(&a, &s, &d, law, started.elapsed().as_secs_f64());
+    let (s, d, law, ch) = rt.block_on(fly(&a))?;
+    let summary = summarise(&a, &s, &d, law, &ch, started.elapsed().as_secs_f64());
     std::fs::write(
         a.out.join("summary.json"),
         serde_json::to_string_pretty(&summary)? + "\n",
@@ -112,7 +118,7 @@ pub fn main(a: DemoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static str)> {
+async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static str, Channels)> {
     let vsets: Vec<String> = a
         .vehicle
         .iter()
@@ -137,6 +143,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static
     }
     let signing_key = a.signing_key.as_deref().map(SigningKey::load).transpose()?;
     let mut scn = SitlScenario::load(&a.scenario, &vsets)?;
+    let ch = Channels::new(&scn.vehicle);
     let kind = match a.failure {
         Failure::Off => Some(FailureKind::Off),
         Failure::Prop => Some(FailureKind::Prop),
@@ -228,7 +235,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static
         }
     };
     let (s, d, ()) = tokio::join!(sitl_task, daemon_task, drain);
-    Ok((s?, d?, law))
+    Ok((s?, d?, law, ch))
 }
 
 fn summarise(
@@ -236,6 +243,7 @@ fn summarise(
     s: &SitlReport,
     d: &DaemonReport,
     kind: &'static str,
+    ch: &Channels,
     wall: f64,
 ) -> Summary {
     let fail_us = s.failures.iter().find_map(|e| match e {
@@ -283,6 +291,19 @@ fn summarise(
         landing_error_m: landing_error,
         touchdown_speed_m_s: td_speed,
         max_tilt_deg: s.max_tilt_after_failure_deg,
+        detected_motor: d.detection.map(|(m, _)| ch.number(m)),
+        stopped_motors: fail_us
+            .and_then(|f| s.samples.iter().find(|x| x.t_us >= f + 2_000_000))
+            .map(|x| {
+                let mut v: Vec<u8> = Motor::ALL
+                    .into_iter()
+                    .filter(|m| x.speeds[m.index()] < 1.0)
+                    .map(|m| ch.number(m))
+                    .collect();
+                v.sort_unstable();
+                v
+            })
+            .unwrap_or_default(),
         vehicle_time_s: s.end_us as f64 * 1e-6,
         wall_time_s: wall,
     }

@@ -100,6 +100,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/daemon-case-study.toml"),
     ),
     file(
+        "daemon-x450.toml",
+        Kind::Daemon,
+        include_str!("../../config/daemon-x450.toml"),
+    ),
+    file(
         "daemon.toml",
         Kind::Daemon,
         include_str!("../../config/daemon.toml"),
@@ -115,6 +120,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/envelope.toml"),
     ),
     file(
+        "hover-x450.toml",
+        Kind::Scenario,
+        include_str!("../../config/hover-x450.toml"),
+    ),
+    file(
         "hover.toml",
         Kind::Scenario,
         include_str!("../../config/hover.toml"),
@@ -123,6 +133,11 @@ pub const FILES: &[File] = &[
         "laws-chapter.toml",
         Kind::Laws,
         include_str!("../../config/laws-chapter.toml"),
+    ),
+    file(
+        "laws-x450.toml",
+        Kind::Laws,
+        include_str!("../../config/laws-x450.toml"),
     ),
     file(
         "laws.toml",
@@ -153,6 +168,11 @@ pub const FILES: &[File] = &[
         "sitl-hover.toml",
         Kind::Sitl,
         include_str!("../../config/sitl-hover.toml"),
+    ),
+    file(
+        "x450.toml",
+        Kind::Vehicle,
+        include_str!("../../config/x450.toml"),
     ),
 ];
 
