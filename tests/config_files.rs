@@ -32,6 +32,12 @@ const SHIPPED: &[(&str, &str)] = &[
     ("campaign-ideal.toml", "campaign"),
     ("campaign-nominal.toml", "campaign"),
     ("campaign-no-esc.toml", "campaign"),
+    ("case-study-x.toml", "scenario"),
+    ("hover-x450.toml", "scenario"),
+    ("daemon-x450.toml", "daemon"),
+    ("x450.toml", "vehicle"),
+    ("laws-x450.toml", "laws"),
+    ("campaign-x450.toml", "campaign"),
 ];
 
 #[test]

@@ -65,6 +65,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/campaign-nominal.toml"),
     ),
     file(
+        "campaign-x450.toml",
+        Kind::Campaign,
+        include_str!("../../config/campaign-x450.toml"),
+    ),
+    file(
         "campaign.toml",
         Kind::Campaign,
         include_str!("../../config/campaign.toml"),
