@@ -27,6 +27,8 @@ enum Command {
     Campaign(app::campaign::CampaignArgs),
     /// The effective configuration (`show [NAME]`) and the built-in files (`list`).
     Config(app::config_cmd::ConfigArgs),
+    /// A vehicle file's rotors: numbers, output channels, spin; `--plot` draws it from above.
+    Vehicle(app::vehicle_cmd::VehicleArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -46,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => app::demo::main(a),
         Command::Campaign(a) => app::campaign::main(a),
         Command::Config(a) => app::config_cmd::main(a),
+        Command::Vehicle(a) => app::vehicle_cmd::main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -8,6 +8,7 @@ pub mod demo;
 pub mod simulate;
 pub mod sitl;
 pub mod study;
+pub mod vehicle_cmd;
 pub mod wire;
 
 /// The tokio runtime every networked program (daemon, sitl, demo) runs on: one thread, so each

@@ -15,4 +15,5 @@ pub mod run;
 pub mod scenario;
 pub mod stability;
 pub mod vehicle;
+pub mod vehicle_plot;
 pub mod wind;
