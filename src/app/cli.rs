@@ -41,6 +41,22 @@ pub fn spin_rad_s(s: &str) -> Result<f64, String> {
     within(s, 1e-3, 1e3, "rad/s")
 }
 
+/// `--vehicle FILE`: the `--set` that swaps the vehicle include at `key` ("vehicle", or
+/// "controller.vehicle" in a campaign spec) for FILE. A file on disk is named by its absolute
+/// path; one that is not (a shipped `config/NAME` from another folder) by its name, which an
+/// include resolves among the built-in files.
+pub fn vehicle_set(key: &str, file: &std::path::Path) -> String {
+    let name = match std::fs::canonicalize(file) {
+        Ok(p) => p,
+        Err(_) => file
+            .file_name()
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| file.to_path_buf()),
+    };
+    let value = toml::Value::String(name.to_string_lossy().into_owned());
+    format!("{key}.file={value}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,20 +72,4 @@ mod tests {
         assert!(duration_s("nan").is_err() && duration_s("1e8").is_err());
         assert!(spin_rad_s("0").is_err() && spin_rad_s("7").is_ok());
     }
-}
-
-/// `--vehicle FILE`: the `--set` that swaps the vehicle include at `key` ("vehicle", or
-/// "controller.vehicle" in a campaign spec) for FILE. A file on disk is named by its absolute
-/// path; one that is not (a shipped `config/NAME` from another folder) by its name, which an
-/// include resolves among the built-in files.
-pub fn vehicle_set(key: &str, file: &std::path::Path) -> String {
-    let name = match std::fs::canonicalize(file) {
-        Ok(p) => p,
-        Err(_) => file
-            .file_name()
-            .map(std::path::PathBuf::from)
-            .unwrap_or_else(|| file.to_path_buf()),
-    };
-    let value = toml::Value::String(name.to_string_lossy().into_owned());
-    format!("{key}.file={value}")
 }
