@@ -107,8 +107,10 @@ fn chapter_pid_is_unstable_over_the_sweep_but_one_dip() {
 
 #[test]
 fn chapter_pid_loses_the_300_s_hover_when_the_table_says() {
-    // README: lost at t = 21 s (1+3) and t = 20 s (2+4), tilt past 30°; figures to the second.
-    for (motor, lost_at) in [(2, 21.0), (1, 20.0)] {
+    // README: lost at t = 21 s (1+3) and t = 19.4 s (2+4), tilt past 30°; figures to the
+    // second. (2+4 was lost at 20 s when it flew its own roll copy of the law; in the pair
+    // frame, issue 12, the same 1° upset lies along another direction of the pair.)
+    for (motor, lost_at) in [(2, 21.0), (1, 19.4)] {
         let m = run(&hover(motor, true), LawKind::Pid).summary;
         assert!(m.diverged, "motor {motor}: {m:?}");
         assert!(
