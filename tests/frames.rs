@@ -88,17 +88,17 @@ fn the_x450_lands_the_case_study_trajectory_on_both_pairs() {
     }
 }
 
-/// `birotor demo` on the X450 in `order` (a vehicle file beside the output that includes
-/// config/x450.toml and sets the order); its summary.json.
-fn demo(dir: &Path, order: &str, motor: u8, failure: &str) -> serde_json::Value {
-    let vehicle = dir.join(format!("x450-{order}.toml"));
+/// `birotor demo` on the X450 in `order`, every propeller `reversed` or not (a vehicle file
+/// beside the output that includes config/x450.toml and sets both); its summary.json.
+fn demo(dir: &Path, order: &str, reversed: bool, motor: u8, failure: &str) -> serde_json::Value {
+    let vehicle = dir.join(format!("x450-{order}-{reversed}.toml"));
     let base = std::fs::canonicalize("config/x450.toml").expect("config/x450.toml");
     let text = format!(
-        "file = {:?}\n[frame]\norder = {order:?}\n",
+        "file = {:?}\n[frame]\norder = {order:?}\nreversed = {reversed}\n",
         base.to_string_lossy()
     );
     std::fs::write(&vehicle, text).expect("write vehicle");
-    let out = dir.join(format!("{order}-{motor}-{failure}"));
+    let out = dir.join(format!("{order}-{reversed}-{motor}-{failure}"));
     let m = motor.to_string();
     let o = Command::new(env!("CARGO_BIN_EXE_birotor"))
         .args(["demo", "--motor", &m, "--failure", failure, "--vehicle"])
@@ -113,7 +113,7 @@ fn demo(dir: &Path, order: &str, motor: u8, failure: &str) -> serde_json::Value 
 }
 
 #[test]
-fn the_x450_demo_lands_every_failure_in_every_motor_order() {
+fn the_x450_demo_lands_every_failure_in_every_motor_order_and_spin_sense() {
     // Opposite motors in each autopilot's own numbering, from its documentation (not from the
     // code): PX4 quad_x.toml and ArduPilot MOTOR_FRAME_TYPE_X: 1 front-right / 2 rear-left,
     // 3 front-left / 4 rear-right; ArduPilot MOTOR_FRAME_TYPE_BF_X (Betaflight): 1 rear-right /
@@ -128,11 +128,17 @@ fn the_x450_demo_lands_every_failure_in_every_motor_order() {
         }
     };
     let dir = tempfile::tempdir().unwrap();
-    for order in ["px4", "ardupilot", "betaflight"] {
+    // And PX4's order with every propeller reversed: the birotor spins the other way.
+    for (order, reversed) in [
+        ("px4", false),
+        ("ardupilot", false),
+        ("betaflight", false),
+        ("px4", true),
+    ] {
         for motor in 1..=4u8 {
             for failure in ["off", "prop"] {
-                let j = demo(dir.path(), order, motor, failure);
-                let what = format!("{order} motor {motor} {failure}: {j}");
+                let j = demo(dir.path(), order, reversed, motor, failure);
+                let what = format!("{order} reversed {reversed} motor {motor} {failure}: {j}");
                 assert_eq!(j["final_mode"], "LANDED", "{what}");
                 assert_eq!(j["detected_motor"], motor, "{what}");
                 let mut want = [motor, opposite(order, motor)];
