@@ -29,6 +29,8 @@ enum Command {
     Plot(app::plot::PlotArgs),
     /// The effective configuration (`show [NAME]`) and the built-in files (`list`).
     Config(app::config_cmd::ConfigArgs),
+    /// A vehicle file's rotors: numbers, output channels, spin; `--plot` draws it from above.
+    Vehicle(app::vehicle_cmd::VehicleArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -49,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::Campaign(a) => app::campaign::main(a),
         Command::Config(a) => app::config_cmd::main(a),
         Command::Plot(a) => app::plot::main(a),
+        Command::Vehicle(a) => app::vehicle_cmd::main(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -65,6 +65,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/campaign-nominal.toml"),
     ),
     file(
+        "campaign-x450.toml",
+        Kind::Campaign,
+        include_str!("../../config/campaign-x450.toml"),
+    ),
+    file(
         "campaign.toml",
         Kind::Campaign,
         include_str!("../../config/campaign.toml"),
@@ -85,6 +90,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/case-study-roll.toml"),
     ),
     file(
+        "case-study-x.toml",
+        Kind::Scenario,
+        include_str!("../../config/case-study-x.toml"),
+    ),
+    file(
         "case-study.toml",
         Kind::Scenario,
         include_str!("../../config/case-study.toml"),
@@ -93,6 +103,11 @@ pub const FILES: &[File] = &[
         "daemon-case-study.toml",
         Kind::Daemon,
         include_str!("../../config/daemon-case-study.toml"),
+    ),
+    file(
+        "daemon-x450.toml",
+        Kind::Daemon,
+        include_str!("../../config/daemon-x450.toml"),
     ),
     file(
         "daemon.toml",
@@ -110,6 +125,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/envelope.toml"),
     ),
     file(
+        "hover-x450.toml",
+        Kind::Scenario,
+        include_str!("../../config/hover-x450.toml"),
+    ),
+    file(
         "hover.toml",
         Kind::Scenario,
         include_str!("../../config/hover.toml"),
@@ -118,6 +138,11 @@ pub const FILES: &[File] = &[
         "laws-chapter.toml",
         Kind::Laws,
         include_str!("../../config/laws-chapter.toml"),
+    ),
+    file(
+        "laws-x450.toml",
+        Kind::Laws,
+        include_str!("../../config/laws-x450.toml"),
     ),
     file(
         "laws.toml",
@@ -148,6 +173,11 @@ pub const FILES: &[File] = &[
         "sitl-hover.toml",
         Kind::Sitl,
         include_str!("../../config/sitl-hover.toml"),
+    ),
+    file(
+        "x450.toml",
+        Kind::Vehicle,
+        include_str!("../../config/x450.toml"),
     ),
 ];
 
