@@ -4,7 +4,7 @@ use super::wire::{shutdown_signal, Wire};
 use crate::config::params::{self, Apply, Kind, Param};
 use crate::link::convert::{
     attitude_from_state, esc_failure_flags, esc_info_message, esc_status_message,
-    local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
+    highres_imu_message, local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
 };
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
@@ -786,7 +786,15 @@ impl Sitl {
             self.awaiting = Some(t);
         }
         if self.veh.signal_cut {
+            // The IMU's stream is cut with the state's.
+            while self.veh.take_imu().is_some() {}
             return;
+        }
+        // The IMU samples measured since the last state come first, so that the controller has
+        // them when it answers the state.
+        while let Some(imu) = self.veh.take_imu() {
+            self.emit(false, MavMessage::HIGHRES_IMU(highres_imu_message(&imu)))
+                .await;
         }
         let s = *self.veh.measured();
         let esc = self.veh.esc();

@@ -14,11 +14,14 @@
 //! against the model's. Fusion: whichever cue latches a motor first reports it; the other kind
 //! confirms it (counted in `confirmed`) or names another motor (counted in `disagreed`). An ESC
 //! cue naming another motor is still reported, as any further failure is.
+pub mod imu;
 pub mod motion;
 
 use super::motor::Motor;
 use super::vehicle::Vehicle;
 use crate::config::{non_negative, positive, KeyError, Validate};
+use imu::ImuCue;
+pub use imu::{ImuCueConfig, ImuSample};
 use motion::{MotionCue, MotionCueConfig};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -163,6 +166,9 @@ pub struct DetectorConfig {
     /// The motion cue; absent: off.
     #[serde(default)]
     pub motion: Option<MotionCueConfig>,
+    /// The motion cue at the IMU's rate (needs `motion`); absent: the state rate only.
+    #[serde(default)]
+    pub imu: Option<ImuCueConfig>,
 }
 
 fn fraction(key: &str, v: f64) -> Result<(), KeyError> {
@@ -193,6 +199,12 @@ impl Validate for DetectorConfig {
         )?;
         if let Some(m) = &self.motion {
             m.validate().map_err(|e| e.within("motion"))?;
+        }
+        if let Some(m) = &self.imu {
+            m.validate().map_err(|e| e.within("imu"))?;
+            if self.motion.is_none() {
+                return Err(KeyError::new("imu", "needs a [motion] section"));
+            }
         }
         for (key, p) in [
             ("flag.persistence_s", self.flag.persistence_s),
@@ -285,6 +297,9 @@ pub struct Detector {
     telemetry: Telemetry,
     counters: DetectorCounters,
     motion: Option<MotionCue>,
+    imu: Option<ImuCue>,
+    /// The last state time the motion cue was stepped at.
+    last_motion_us: u64,
 }
 
 impl Detector {
@@ -303,7 +318,80 @@ impl Detector {
             telemetry: Telemetry::Waiting,
             counters: DetectorCounters::default(),
             motion: cfg.motion.as_ref().map(|m| MotionCue::new(m, vehicle)),
+            imu: match (&cfg.motion, &cfg.imu) {
+                (Some(m), Some(i)) => Some(ImuCue::new(
+                    i,
+                    m.motor,
+                    m.model_step_s,
+                    m.min_signature_rad_s2,
+                    vehicle.max_rotor_speed_rad_s,
+                    Vector3::from(vehicle.inertia_kg_m2),
+                    Vector3::from(vehicle.rotational_drag_n_m_s),
+                    MotionCue::new(m, vehicle).columns(),
+                )),
+                _ => None,
+            },
+            last_motion_us: 0,
         }
+    }
+
+    /// The IMU-rate motion cue, if configured.
+    pub fn imu_cue(&self) -> Option<&ImuCue> {
+        self.imu.as_ref()
+    }
+
+    /// Whether the IMU's cue judges (samples coming, warm-up over): the motion cue then judges
+    /// the gyro samples, not the state's rates.
+    pub fn imu_fresh(&self, now_us: u64) -> bool {
+        self.imu.as_ref().is_some_and(|c| c.judging(now_us))
+    }
+
+    /// The command answering the state at `state_us` (the IMU cue's schedule).
+    pub fn command(&mut self, state_us: u64, cmd: &[f64; 4]) {
+        if let Some(c) = self.imu.as_mut() {
+            c.command(state_us, cmd);
+        }
+    }
+
+    /// An IMU sample: the motion cue at the IMU's rate. Call only while the motors are flown by
+    /// the commands given to `command`.
+    pub fn on_imu(&mut self, s: &ImuSample) -> Option<Detection> {
+        let fired = self.imu.as_mut().and_then(|c| c.sample(s));
+        if let Some(k) = fired {
+            self.motion_fired(k, s.time_us);
+        }
+        self.next_unreported()
+    }
+
+    /// The judging motion cue's statistics (the IMU's while it is fresh), by motor index.
+    pub fn motion_statistics(&self) -> Option<[f64; 4]> {
+        match self.imu.as_ref().filter(|i| i.judging(self.last_motion_us)) {
+            Some(i) => Some(i.statistics()),
+            None => self.motion.as_ref().map(|c| c.statistics()),
+        }
+    }
+
+    /// IMU samples refused (time not advancing, non-finite).
+    pub fn imu_rejected(&self) -> u64 {
+        self.imu.as_ref().map_or(0, |c| c.rejected)
+    }
+
+    /// The motion statistic leading now (the IMU's while it is fresh), and its threshold.
+    fn motion_leader(&self) -> Option<(usize, f64, f64)> {
+        let c = self.motion.as_ref()?;
+        let (mut leader, mut g) = c.leader();
+        let mut threshold = c.threshold_rad_s();
+        if let Some(i) = self.imu.as_ref().filter(|i| i.judging(self.last_motion_us)) {
+            let s = i.statistics();
+            (leader, g) = (0, s[0]);
+            for (k, &x) in s.iter().enumerate().skip(1) {
+                if x > g {
+                    (leader, g) = (k, x);
+                }
+            }
+            threshold = i.threshold_rad_s();
+        }
+        Some((leader, g, c.confirm_fraction() * threshold))
     }
 
     /// The motion cue, if configured.
@@ -320,32 +408,45 @@ impl Detector {
         rates: Option<&Vector3<f64>>,
         in_effect: &[f64; 4],
     ) -> Option<Detection> {
-        let fired = self
-            .motion
-            .as_mut()
-            .and_then(|c| c.step(time_us, rates, in_effect));
+        self.last_motion_us = time_us;
+        let imu = self.imu_fresh(time_us);
+        let fired = self.motion.as_mut().and_then(|c| {
+            let k = c.step(time_us, rates, in_effect);
+            if imu {
+                // The IMU's cue judges; this one only keeps its model of the rotors running.
+                c.clear_statistics();
+                None
+            } else {
+                k
+            }
+        });
         if let Some(k) = fired {
-            if self.motors[k].failed.is_none() {
-                self.motors[k].failed = Some(detection(k, Cause::Motion, time_us));
-                // What the ESC cues think at this moment.
-                if self.telemetry == Telemetry::Ok {
-                    for (i, m) in self.motors.iter_mut().enumerate() {
-                        let esc = m.suspect().is_some()
-                            || m.failed.is_some_and(|d| d.cause != Cause::Motion);
-                        if !esc {
-                            continue;
-                        }
-                        if i == k {
-                            m.confirmed = true;
-                            self.counters.confirmed += 1;
-                        } else {
-                            self.counters.disagreed += 1;
-                        }
+            self.motion_fired(k, time_us);
+        }
+        self.next_unreported()
+    }
+
+    /// The motion cue latched motor index `k` at `time_us`.
+    fn motion_fired(&mut self, k: usize, time_us: u64) {
+        if self.motors[k].failed.is_none() {
+            self.motors[k].failed = Some(detection(k, Cause::Motion, time_us));
+            // What the ESC cues think at this moment.
+            if self.telemetry == Telemetry::Ok {
+                for (i, m) in self.motors.iter_mut().enumerate() {
+                    let esc =
+                        m.suspect().is_some() || m.failed.is_some_and(|d| d.cause != Cause::Motion);
+                    if !esc {
+                        continue;
+                    }
+                    if i == k {
+                        m.confirmed = true;
+                        self.counters.confirmed += 1;
+                    } else {
+                        self.counters.disagreed += 1;
                     }
                 }
             }
         }
-        self.next_unreported()
     }
 
     /// An ESC cue's persistence was met for motor `i`.
@@ -370,9 +471,8 @@ impl Detector {
             self.counters.disagreed += 1;
             return;
         }
-        if let Some(c) = &self.motion {
-            let (leader, g) = c.leader();
-            if g >= c.confirm_fraction() * c.threshold_rad_s() {
+        if let Some((leader, g, confirm)) = self.motion_leader() {
+            if g >= confirm {
                 if leader == i {
                     self.motors[i].confirmed = true;
                     self.counters.confirmed += 1;

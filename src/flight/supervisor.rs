@@ -4,7 +4,9 @@
 //! switches the opposite motor off and flies the surviving pair's birotor law along the emergency
 //! landing plan to touchdown (LANDED, motors off). A failure of a flying motor in birotor flight,
 //! or a tilt past the limit, terminates (all motors off).
-use super::detector::{Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, Telemetry};
+use super::detector::{
+    Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, ImuSample, Telemetry,
+};
 use super::law::{Law, LawKind, LawsConfig};
 use super::motor::Motor;
 use super::planner::{emergency_landing, Boundary, LandingLimits, Tail, Trajectory};
@@ -487,6 +489,10 @@ impl Supervisor {
     pub fn detector_counters(&self) -> super::detector::DetectorCounters {
         self.detector.status().counters
     }
+    /// The judging motion cue's statistics (for traces and tuning).
+    pub fn motion_statistics(&self) -> Option<[f64; 4]> {
+        self.detector.motion_statistics()
+    }
     pub fn detections(&self) -> &[Option<Detection>; 4] {
         &self.detections
     }
@@ -517,6 +523,24 @@ impl Supervisor {
         let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
         let d = self.detector.update(&cmd, s);
         self.after_detector(d, &mut ev);
+        checked(ev)
+    }
+
+    /// An IMU sample arrived (HIGHRES_IMU): the motion cue at the IMU's rate, while this
+    /// supervisor flies the quadrotor (as the state-rate cue). A detection is stamped with the
+    /// control step that acts on it (the next state's time), not the sample's: that is when the
+    /// motors change.
+    pub fn on_imu(&mut self, s: &ImuSample) -> Events {
+        let mut ev = Events::default();
+        if matches!(self.phase, Phase::Nominal) && self.cfg.nominal == NominalRole::Fly {
+            if let Some(mut d) = self.detector.on_imu(s) {
+                let period_us = (self.period_s * 1e6).round() as u64;
+                if let Some(last) = self.last_time_us {
+                    d.time_us = d.time_us.max(last + period_us);
+                }
+                self.on_failure(d, &mut ev);
+            }
+        }
         checked(ev)
     }
 
@@ -700,6 +724,7 @@ impl Supervisor {
             }
         };
         self.predictor.record(&cmd.speeds);
+        self.detector.command(time_us, &cmd.speeds);
         self.last = cmd;
     }
 

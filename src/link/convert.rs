@@ -12,11 +12,12 @@ use std::f64::consts::PI;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::dialect::{
-    EscConnectionType, EscFailureFlags, HilActuatorControlsFlags, MavEstimatorType, MavFrame,
-    MavModeFlag, ACTUATOR_OUTPUT_STATUS_DATA, ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA,
-    ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA, HIL_ACTUATOR_CONTROLS_DATA,
-    LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
+    EscConnectionType, EscFailureFlags, HighresImuUpdatedFlags, HilActuatorControlsFlags,
+    MavEstimatorType, MavFrame, MavModeFlag, ACTUATOR_OUTPUT_STATUS_DATA, ATTITUDE_DATA,
+    ATTITUDE_QUATERNION_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
+    HIGHRES_IMU_DATA, HIL_ACTUATOR_CONTROLS_DATA, LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
 };
+use crate::flight::detector::ImuSample;
 use crate::flight::state::State;
 use crate::sim::vehicle::{Denied, FailureKind, Injection};
 
@@ -26,6 +27,8 @@ pub const MAX_SPEED_M_S: f64 = 200.0;
 pub const MAX_RATE_RAD_S: f64 = 100.0;
 /// Largest accepted |‖q‖ − 1| before normalising.
 pub const QUATERNION_NORM_TOLERANCE: f64 = 0.01;
+/// Largest accepted specific force (m/s²): a ±16 g accelerometer's range.
+pub const MAX_SPECIFIC_FORCE_M_S2: f64 = 160.0;
 
 /// Number of motors the controller flies (ESC index i is motor i+1).
 pub const MOTORS: usize = 4;
@@ -470,6 +473,68 @@ pub fn rad_s_to_rpm(rad_s: f64) -> f64 {
     rad_s / RPM_TO_RAD_S
 }
 
+/// The gyro and accelerometer bits of HIGHRES_IMU's `fields_updated`.
+fn imu_fields() -> HighresImuUpdatedFlags {
+    HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO
+}
+
+/// HIGHRES_IMU (body FRD, rad/s and m/s², as PX4 sends it) → an IMU sample. None: the message
+/// carries no new gyro sample (`fields_updated` without the three gyro bits), so there is
+/// nothing to judge; it is not an error.
+pub fn imu_from_highres(m: &HIGHRES_IMU_DATA) -> Result<Option<ImuSample>, Rejected> {
+    let gyro_bits = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO;
+    if !m.fields_updated.contains(gyro_bits) {
+        return Ok(None);
+    }
+    let gyro = vec3("gyro", [m.xgyro, m.ygyro, m.zgyro])?;
+    within("gyro", &gyro, MAX_RATE_RAD_S)?;
+    // The accelerometer is optional to the cue: absent or bad, it is NaN.
+    let acc_bits = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC;
+    let accel = match vec3("accel", [m.xacc, m.yacc, m.zacc]) {
+        Ok(a) if m.fields_updated.contains(acc_bits) && a.norm() <= MAX_SPECIFIC_FORCE_M_S2 => a,
+        _ => Vector3::repeat(f64::NAN),
+    };
+    Ok(Some(ImuSample {
+        time_us: m.time_usec,
+        gyro,
+        accel,
+    }))
+}
+
+/// An IMU sample as HIGHRES_IMU: gyro and accelerometer only (no magnetometer, pressure or
+/// temperature: their `fields_updated` bits stay clear).
+pub fn highres_imu_message(s: &ImuSample) -> HIGHRES_IMU_DATA {
+    let [xacc, yacc, zacc] = f32x3(&s.accel);
+    let [xgyro, ygyro, zgyro] = f32x3(&s.gyro);
+    HIGHRES_IMU_DATA {
+        time_usec: s.time_us,
+        xacc,
+        yacc,
+        zacc,
+        xgyro,
+        ygyro,
+        zgyro,
+        xmag: 0.0,
+        ymag: 0.0,
+        zmag: 0.0,
+        abs_pressure: 0.0,
+        diff_pressure: 0.0,
+        pressure_alt: 0.0,
+        temperature: 0.0,
+        fields_updated: imu_fields(),
+        id: 0,
+    }
+}
+
 /// ESC speed, voltage and current of motors 1..4. NaN voltage/current = not reported.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EscStatus {
@@ -758,6 +823,42 @@ mod tests {
         assert!(!c.armed);
         assert_eq!(c.speeds, [0.0; 4]);
         assert_eq!((c.nan, c.clamped), (1, 2));
+    }
+
+    #[test]
+    fn highres_imu_round_trips_and_rejects_what_it_must() {
+        let s = ImuSample {
+            time_us: 1_234_567,
+            gyro: Vector3::new(0.5, -1.25, 3.0),
+            accel: Vector3::new(0.25, -0.5, -9.75),
+        };
+        let m = highres_imu_message(&s);
+        let back = imu_from_highres(&m).expect("valid").expect("a gyro sample");
+        assert_eq!(back.time_us, s.time_us);
+        // f32 on the wire: these values are exact in f32.
+        assert_eq!(back.gyro, s.gyro);
+        assert_eq!(back.accel, s.accel);
+        // No gyro bits: nothing to judge, not an error.
+        let mut none = m.clone();
+        none.fields_updated = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC;
+        assert_eq!(imu_from_highres(&none), Ok(None));
+        let mut nan = m.clone();
+        nan.ygyro = f32::NAN;
+        assert!(matches!(
+            imu_from_highres(&nan),
+            Err(Rejected::NonFinite("gyro"))
+        ));
+        let mut fast = m.clone();
+        fast.zgyro = 1000.0;
+        assert!(matches!(
+            imu_from_highres(&fast),
+            Err(Rejected::Range { .. })
+        ));
+        // A bad accelerometer does not lose the gyro.
+        let mut acc = m.clone();
+        acc.xacc = f32::INFINITY;
+        let a = imu_from_highres(&acc).expect("valid").expect("sample");
+        assert!(a.accel.x.is_nan() && a.gyro == s.gyro);
     }
 
     #[test]

@@ -5,6 +5,7 @@ pub mod envelope;
 pub mod envelope_grid;
 pub mod esc;
 pub mod estimate;
+pub mod imu;
 pub mod mismatch;
 pub mod plant_model;
 pub mod plot;

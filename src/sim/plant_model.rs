@@ -2,6 +2,7 @@
 //! strong. Every effect is optional; none set is the ideal plant.
 use super::esc::EscModel;
 use super::estimate::EstimateModel;
+use super::imu::ImuModel;
 use super::mismatch::Factors;
 use super::wind::WindModel;
 use crate::config::{ConfigError, KeyError, Validate};
@@ -26,6 +27,9 @@ pub struct PlantModel {
     pub mismatch: Option<Factors>,
     #[serde(default)]
     pub esc: Option<EscModel>,
+    /// The IMU samples the vehicle sends (HIGHRES_IMU); absent: none.
+    #[serde(default)]
+    pub imu: Option<ImuModel>,
     /// Seed of the noise and gusts where nothing else chooses one (the SITL).
     #[serde(default)]
     pub seed: u64,
@@ -48,6 +52,9 @@ impl Validate for PlantModel {
         if let Some(m) = &self.esc {
             m.validate().map_err(|e| e.within("esc"))?;
         }
+        if let Some(m) = &self.imu {
+            m.validate().map_err(|e| e.within("imu"))?;
+        }
         Ok(())
     }
 }
@@ -63,5 +70,6 @@ impl PlantModel {
             && self.wind.is_none()
             && self.mismatch.is_none()
             && self.esc.is_none()
+            && self.imu.is_none()
     }
 }

@@ -252,6 +252,8 @@ pub struct SimVehicle {
     wind: Option<Wind>,
     esc_noise: Option<(EscModel, Rng)>,
     esc_reading: Option<EscReading>,
+    /// The IMU samples the vehicle sends (HIGHRES_IMU), when the plant has one.
+    imu: Option<crate::sim::imu::Imu>,
 }
 
 impl SimVehicle {
@@ -286,6 +288,9 @@ impl SimVehicle {
             wind: pm.wind.map(|w| Wind::new(w, seed.wrapping_add(1))),
             esc_noise: pm.esc.map(|m| (m, Rng::new(seed.wrapping_add(2)))),
             esc_reading: None,
+            imu: pm.imu.map(|m| {
+                crate::sim::imu::Imu::new(m, s.rates.plant_period_s(), seed.wrapping_add(3))
+            }),
             plant,
             t_us: 0,
             period_us: 1_000_000 / u64::from(s.rates.control_hz),
@@ -382,9 +387,14 @@ impl SimVehicle {
                 self.plant
                     .set_wind(w.at(self.t_us as f64 * 1e-6 + j as f64 * self.dt_plant));
             }
+            let before = *self.plant.state();
             self.plant.step(command, self.dt_plant);
             if let Some(e) = self.estimator.as_mut() {
                 e.record(self.plant.state());
+            }
+            if let Some(m) = self.imu.as_mut() {
+                let t = self.t_us + ((j + 1) as f64 * self.dt_plant * 1e6).round() as u64;
+                m.record(t, &before, self.plant.state(), self.dt_plant);
             }
         }
         self.t_us += self.period_us;
@@ -476,6 +486,12 @@ impl SimVehicle {
     ) {
         self.estimator = estimate.map(|m| Estimator::new(m, dt_plant, seed));
         self.esc_noise = esc.map(|m| (m, Rng::new(seed.wrapping_add(2))));
+    }
+
+    /// The next IMU sample that has arrived by now (none without an IMU).
+    pub fn take_imu(&mut self) -> Option<crate::flight::detector::ImuSample> {
+        let t = self.t_us;
+        self.imu.as_mut().and_then(|m| m.take(t))
     }
 
     /// ESC telemetry now (with the realistic plant's noise).

@@ -118,21 +118,27 @@ def test_no_esc_telemetry_prop_lost_at_2m_s_is_detected_from_motion_and_landed(r
 
 def test_no_esc_telemetry_on_the_realistic_plant_the_lost_prop_is_detected_from_motion(rig):
     # The same without ESC telemetry on the realistic plant (motor lag, estimate noise and 10 ms
-    # latency, wind, mismatch). The motion cue names the motor within 50 ms (the estimate's
-    # latency, one interval, and the drift against the mismatch). The landing is not asserted:
-    # the birotor recovery from 2 m/s on this plant is issue #9's (the campaign lands ~9 %).
+    # latency, wind, mismatch), which also sends HIGHRES_IMU at 500 Hz (gyro noise 0.015 rad/s,
+    # 2 ms late): the motion cue judges the gyro samples, not the 100 Hz state. A lost propeller
+    # at 2 m/s leaves ≈ 19 rad/s² along its signature at once (SPEC §9), past the IMU cue's
+    # 0.1 rad/s threshold in ≈ 6 ms; with the 4 ms block, the 2 ms latency and the next 10 ms
+    # control step the detection comes within 30 ms (the 100 Hz cue: within 50 ms). The landing
+    # is not asserted here (the campaign measures it).
     rig.start(sitl=["--scenario", HOVER, "--no-esc", "--plant", "config/realistic.toml",
                     *LOCKSTEP],
               daemon=["--law", "backstepping", "--set", "supervisor.delay_compensation_ms=10",
                       *LOCKSTEP])
     gcs = rig.gcs
     start_hovering(gcs)
+    # The daemon takes the IMU stream (its counter reaches the ground station at 1 Hz).
+    gcs.wait_for(lambda: gcs.ints.get((bm.DAEMON, "imu_ok"), 0) >= 250, 10, "imu_ok >= 250")
+    assert gcs.ints.get((bm.DAEMON, "imu_bad"), 0) == 0
     gcs.set_position(100.0, 0.0, -4.0)
     gcs.wait_for(lambda: gcs.speed() >= 2.0, 30, "speed >= 2 m/s")
     assert gcs.inject_motor(3, "prop") == ACCEPTED
     fail_s = gcs.wait_float(bm.SITL, "fail_s", 10)
     detect_s = gcs.wait_float(bm.DAEMON, "detect_s", 10)
-    assert 0.0 <= detect_s - fail_s <= 0.050, (fail_s, detect_s)
+    assert 0.0 <= detect_s - fail_s <= 0.030, (fail_s, detect_s)
     gcs.wait_for(lambda: [t for t in daemon_texts(gcs) if "detected by" in t], 10,
                  "the daemon's detection text")
     assert "motor 3 detected by motion" in daemon_texts(gcs), daemon_texts(gcs)

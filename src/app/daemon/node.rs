@@ -8,7 +8,7 @@ use super::super::wire::Wire;
 use crate::config::params::{self, Apply, Kind};
 use crate::config::Validate;
 use crate::flight::clock::{ClockCounters, VehicleClock, Verdict};
-use crate::flight::detector::{EscFlags, EscSample, Telemetry};
+use crate::flight::detector::{EscFlags, EscSample, ImuSample, Telemetry};
 use crate::flight::law::LawKind;
 use crate::flight::motor::Motor;
 use crate::flight::rotors::Pair;
@@ -18,7 +18,7 @@ use crate::flight::supervisor::{
 };
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
-    esc_status_from_telemetry_1_to_4, state_from_attitude_and_position,
+    esc_status_from_telemetry_1_to_4, imu_from_highres, state_from_attitude_and_position,
     state_from_euler_and_position, state_from_odometry, EscStatus, Rejected,
 };
 use crate::link::dialect::{
@@ -62,6 +62,9 @@ pub struct Counters {
     pub esc_ok: u64,
     pub esc_bad: u64,
     pub esc_lost: u64,
+    // HIGHRES_IMU: used (or without a gyro sample); malformed (non-finite, out of range).
+    pub imu_ok: u64,
+    pub imu_bad: u64,
     // Commands and set-points.
     pub cmd_ok: u64,
     pub cmd_unsup: u64,
@@ -330,6 +333,8 @@ impl Node {
             + k.resync
             + c.esc_ok
             + c.esc_bad
+            + c.imu_ok
+            + c.imu_bad
             + k.esc_future
             + k.esc_old
             + c.cmd_ok
@@ -470,6 +475,7 @@ impl Node {
                 | MavMessage::ESC_STATUS(_)
                 | MavMessage::ESC_INFO(_)
                 | MavMessage::ESC_TELEMETRY_1_TO_4(_)
+                | MavMessage::HIGHRES_IMU(_)
         );
         if is_state && !self.is_vehicle(h) {
             self.counters.st_source += 1;
@@ -533,6 +539,19 @@ impl Node {
                 },
                 Err(e) => self.esc_rejected(e),
             },
+            MavMessage::HIGHRES_IMU(i) => match imu_from_highres(i) {
+                Ok(Some(s)) => self.on_imu(&s, now, out),
+                Ok(None) => self.counters.imu_ok += 1,
+                Err(e) => {
+                    self.counters.imu_bad += 1;
+                    if loud(self.counters.imu_bad) {
+                        tracing::warn!(
+                            "HIGHRES_IMU dropped ({} so far): {e}",
+                            self.counters.imu_bad
+                        );
+                    }
+                }
+            },
             MavMessage::ESC_TELEMETRY_1_TO_4(e) => {
                 // It carries no time stamp: it counts as of the newest accepted state.
                 let s = esc_status_from_telemetry_1_to_4(e, self.vehicle_us);
@@ -563,6 +582,18 @@ impl Node {
             current_a: s.current_a,
         };
         let ev = self.sup.on_esc(&sample);
+        self.events(&ev, out);
+    }
+
+    /// An IMU sample: its stamp judged as an ESC sample's (vehicle time, not ahead of the
+    /// newest state by more than the bound), then the supervisor's motion cue.
+    fn on_imu(&mut self, s: &ImuSample, now: Instant, out: &mut Outbox) {
+        let Some(t) = self.clock.esc(s.time_us, self.wall_elapsed(now)) else {
+            self.esc_time_rejected(s.time_us);
+            return;
+        };
+        self.counters.imu_ok += 1;
+        let ev = self.sup.on_imu(&ImuSample { time_us: t, ..*s });
         self.events(&ev, out);
     }
 
@@ -1451,7 +1482,7 @@ impl Node {
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
-    pub fn counter_list(&self) -> [(&'static str, u64); 42] {
+    pub fn counter_list(&self) -> [(&'static str, u64); 44] {
         let c = self.counters;
         let d = self.decode;
         let k = self.clock.counters();
@@ -1484,6 +1515,8 @@ impl Node {
             ("esc_future", k.esc_future),
             ("esc_old", k.esc_old + det.stale),
             ("esc_lost", c.esc_lost),
+            ("imu_ok", c.imu_ok),
+            ("imu_bad", c.imu_bad),
             ("cmd_ok", c.cmd_ok),
             ("cmd_unsup", c.cmd_unsup),
             ("cmd_bad", c.cmd_bad),

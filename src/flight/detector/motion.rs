@@ -170,6 +170,16 @@ impl MotionCue {
         self.cfg.confirm_fraction
     }
 
+    /// Each motor's angular acceleration per unit ω² (rad/s² per rad²/s²): the signatures' source.
+    pub fn columns(&self) -> [Vector3<f64>; 4] {
+        self.columns
+    }
+
+    /// Zero the statistics (another cue judges meanwhile; the rotor model keeps running).
+    pub fn clear_statistics(&mut self) {
+        self.g = [0.0; 4];
+    }
+
     /// The last interval's residual (None before two states).
     pub fn last_residual(&self) -> Option<&Residual> {
         self.last_residual.as_ref()

@@ -8,6 +8,7 @@ use crate::flight::state::State;
 use crate::flight::supervisor::{Event, Mode, Supervisor, Termination};
 use crate::sim::esc::{EscModel, Escs};
 use crate::sim::estimate::Estimator;
+use crate::sim::imu::Imu;
 use crate::sim::rng::Rng;
 use crate::sim::wind::{Wind, WindModel};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -119,6 +120,8 @@ pub struct TracePoint {
     pub command: [f64; 4],
     pub speeds: [f64; 4],
     pub mode: Mode,
+    /// The judging motion cue's statistics after the step (rad/s), zeros without one.
+    pub motion: [f64; 4],
 }
 
 pub fn fly(spec: &Spec, inp: &RunInputs) -> RunResult {
@@ -152,6 +155,10 @@ pub fn fly_traced(
         Estimator::new(m, dt_plant, sub_seed(inp.noise_seed, 1))
     });
     let mut escs = Escs::new(esc_model(spec), sub_seed(inp.noise_seed, 2));
+    let mut imu = spec
+        .plant
+        .imu
+        .map(|m| Imu::new(m, dt_plant, sub_seed(inp.noise_seed, 5)));
     let mut wind = spec.plant.wind.map(|w| {
         Wind::new(
             WindModel {
@@ -215,27 +222,17 @@ pub fn fly_traced(
                 sup.set_target(Vector3::new(goal.x, goal.y, target_z));
             }
         }
-        if let (Some(m), None, true) = (failed, fail_state, t_us >= fail_us) {
-            let i = m.index();
-            match inp.kind {
-                FailKind::Off => plant.set_health(i, MotorHealth::Off),
-                FailKind::Prop => plant.set_health(i, MotorHealth::PropLost),
-                FailKind::Partial => plant.set_thrust_fraction(i, inp.thrust_fraction),
-                FailKind::None => {}
-            }
-            let st = *plant.state();
-            max_alt = -st.position.z;
-            fail_state = Some(st);
-        }
         let truth = *plant.state();
         let (sample, flags) = escs.poll(t_us, &plant);
-        let mut on_events = |evs: &crate::flight::supervisor::Events| {
+        // `known_us`: the control step that acts on it (an IMU detection is stamped with the
+        // next step's time by the supervisor already; this keeps the campaign honest either way).
+        let mut on_events = |evs: &crate::flight::supervisor::Events, known_us: u64| {
             for e in evs.iter() {
                 match e {
                     Event::Failure { detection, .. } => {
                         let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
                         if right {
-                            detection_us.get_or_insert(detection.time_us);
+                            detection_us.get_or_insert(detection.time_us.max(known_us));
                         } else {
                             false_alarm = true;
                         }
@@ -263,17 +260,20 @@ pub fn fly_traced(
             }
         };
         if let Some(x) = sample {
-            on_events(&sup.on_esc(&x));
+            on_events(&sup.on_esc(&x), 0);
         }
         if let Some(f) = flags {
-            on_events(&sup.on_esc_flags(&f));
+            on_events(&sup.on_esc_flags(&f), 0);
+        }
+        while let Some(s) = imu.as_mut().and_then(|m| m.take(t_us)) {
+            on_events(&sup.on_imu(&s), t_us);
         }
         let est = match estimator.as_mut() {
             Some(e) => e.measure(&truth, dt_control),
             None => truth,
         };
         let (cmd, ev) = sup.step(t_us, &est);
-        on_events(&ev);
+        on_events(&ev, 0);
         if let Some(tr) = trace.as_mut() {
             tr.push(TracePoint {
                 t_s: t_us as f64 * 1e-6,
@@ -282,19 +282,41 @@ pub fn fly_traced(
                 command: cmd.speeds,
                 speeds: *plant.rotor_speeds(),
                 mode: sup.mode(),
+                motion: sup.motion_statistics().unwrap_or_default(),
             });
         }
         if terminated && !plant.on_ground() {
             break;
         }
         for j in 0..ratio {
+            // The failure strikes at its own instant, on the plant's step (not the control
+            // period's: that would put it up to one period later than `fail_us`, which the
+            // detection latency is measured from).
+            let step_us = t_us + (j as f64 * dt_plant * 1e6).round() as u64;
+            if let (Some(m), None, true) = (failed, fail_state, step_us >= fail_us) {
+                let i = m.index();
+                match inp.kind {
+                    FailKind::Off => plant.set_health(i, MotorHealth::Off),
+                    FailKind::Prop => plant.set_health(i, MotorHealth::PropLost),
+                    FailKind::Partial => plant.set_thrust_fraction(i, inp.thrust_fraction),
+                    FailKind::None => {}
+                }
+                let st = *plant.state();
+                max_alt = -st.position.z;
+                fail_state = Some(st);
+            }
             if let Some(w) = wind.as_mut() {
                 let t = t_us as f64 * 1e-6 + j as f64 * dt_plant;
                 plant.set_wind(w.at(t));
             }
+            let before = *plant.state();
             plant.step(&cmd.speeds, dt_plant);
             if let Some(e) = estimator.as_mut() {
                 e.record(plant.state());
+            }
+            if let Some(m) = imu.as_mut() {
+                let t = t_us + ((j + 1) as f64 * dt_plant * 1e6).round() as u64;
+                m.record(t, &before, plant.state(), dt_plant);
             }
         }
         t_us += period_us;
