@@ -114,6 +114,16 @@ struct Block {
     n: usize,
 }
 
+/// A block's averages: time (µs), residual per hypothesis, nominal prediction, measured rate
+/// change, unscaled nominal prediction.
+type Averages = (
+    f64,
+    [Vector3<f64>; H],
+    Vector3<f64>,
+    Vector3<f64>,
+    Vector3<f64>,
+);
+
 #[derive(Debug, Clone)]
 pub struct ImuCue {
     cfg: ImuCueConfig,
@@ -142,13 +152,7 @@ pub struct ImuCue {
     block: Block,
     /// The previous block's averages: time, residual per hypothesis, nominal prediction,
     /// measured rate change, unscaled nominal prediction.
-    previous: Option<(
-        f64,
-        [Vector3<f64>; H],
-        Vector3<f64>,
-        Vector3<f64>,
-        Vector3<f64>,
-    )>,
+    previous: Option<Averages>,
     /// The unscaled nominal prediction accumulated since the (re)start.
     raw: Vector3<f64>,
     /// The effectiveness per axis and its least-squares sums (forgetting).
@@ -331,9 +335,9 @@ impl ImuCue {
             let seg = (end - t) as f64 * 1e-6;
             let weight = (end - t) as f64 / total;
             if fast && self.cfg.fast_motor_factor <= 0.0 {
-                for i in 0..4 {
-                    w[i] = cmd[i];
-                    mean[i] += weight * cmd[i] * cmd[i];
+                *w = cmd;
+                for (m, c) in mean.iter_mut().zip(cmd) {
+                    *m += weight * c * c;
                 }
             } else {
                 let n = ((seg / self.model_step_s).round() as usize).clamp(1, 1000);
@@ -451,11 +455,7 @@ impl ImuCue {
         let meas = b.measured / n;
         let raw = b.raw / n;
         let time = b.time_us / n;
-        let Some((t0, avg0, pred0, meas0, raw0)) =
-            self.previous.replace((time, avg, pred, meas, raw))
-        else {
-            return None;
-        };
+        let (t0, avg0, pred0, meas0, raw0) = self.previous.replace((time, avg, pred, meas, raw))?;
         let span = (time - t0) * 1e-6;
         // Learn only while nothing looks like a failure.
         let quiet = self.g.iter().all(|&g| g < 0.5 * self.cfg.threshold_rad_s);
@@ -468,8 +468,8 @@ impl ImuCue {
         let mu = self.uncertainty();
         let w2 = self.speeds[0].map(|w| w * w);
         let mut fired: Option<usize> = None;
-        for k in 0..4 {
-            let sig = -self.columns[k] * w2[k];
+        for (k, (col, w2)) in self.columns.iter().zip(w2).enumerate() {
+            let sig = -col * w2;
             let mag = sig.norm();
             let (x, drift) = if mag >= self.min_signature && mag > 0.0 {
                 let u = sig / mag;
