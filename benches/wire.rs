@@ -85,6 +85,7 @@ fn lockstep(duration_s: f64) -> SitlOptions {
         record: false,
         signing_key: None,
         esc_telemetry: true,
+        autopilot: false,
     }
 }
 

@@ -53,6 +53,7 @@ async fn fly(duration_s: f64) -> &'static str {
         record: false,
         signing_key: None,
         esc_telemetry: true,
+        autopilot: false,
     };
     let dopts = DaemonOptions {
         lockstep: true,

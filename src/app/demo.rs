@@ -172,6 +172,7 @@ async fn fly(a: &DemoArgs) -> anyhow::Result<(SitlReport, DaemonReport, &'static
         record: true,
         signing_key: signing_key.clone(),
         esc_telemetry: true,
+        autopilot: false,
     };
     let dopts = DaemonOptions {
         lockstep,

@@ -3,9 +3,11 @@
 use super::wire::{shutdown_signal, Wire};
 use crate::config::params::{self, Apply, Kind, Param};
 use crate::link::convert::{
-    attitude_from_state, esc_failure_flags, esc_info_message, esc_status_message,
-    local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
+    attitude_from_state, attitude_quaternion_from_state, esc_failure_flags, esc_info_message, esc_status_message,
+    local_position_ned_from_state, odometry_from_state, servo_output_raw_from_speeds,
+    speeds_from_actuators, TAKEOVER_COMMAND,
 };
+use crate::flight::takeover::{ClaimAnswer, TakeoverEvent};
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
     COMMAND_LONG_DATA, HEARTBEAT_DATA,
@@ -15,6 +17,7 @@ use crate::link::gcs::{param_name, param_value};
 use crate::link::{
     DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
 };
+use crate::sim::autopilot::Autopilot;
 use crate::sim::delay::DelayLine;
 use crate::sim::vehicle::{Injection, SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
 use anyhow::Context;
@@ -65,6 +68,12 @@ pub struct SitlArgs {
     /// scenario's `signing.allow_unsigned_links` names ("vehicle": the controller's link).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Fly as an autopilot (the scenario's `[autopilot]`): the vehicle's own quadrotor controller
+    /// drives the motors, set-points from the ground station or the scenario, motor outputs in
+    /// SERVO_OUTPUT_RAW; a companion takes the motors over under the take-over contract (README,
+    /// "Beside an autopilot"). Real time only.
+    #[arg(long, conflicts_with = "lockstep")]
+    pub autopilot: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -80,6 +89,8 @@ pub struct SitlOptions {
     pub signing_key: Option<SigningKey>,
     /// Send ESC telemetry (ESC_STATUS, ESC_INFO); the plant's `esc.enabled = false` overrides.
     pub esc_telemetry: bool,
+    /// Fly as an autopilot (`sim::autopilot`, the scenario's `[autopilot]`).
+    pub autopilot: bool,
 }
 
 /// One control period of the vehicle, for the demo's report.
@@ -126,7 +137,13 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         record: false,
         signing_key,
         esc_telemetry: !a.no_esc,
+        autopilot: a.autopilot,
     };
+    if opts.autopilot && (scn.autopilot.is_none() || scn.vehicle.pwm.is_none()) {
+        anyhow::bail!(
+            "--autopilot needs the scenario's [autopilot] table and the vehicle's [pwm] map"
+        );
+    }
     let rt = super::runtime()?;
     rt.block_on(async move {
         let link = UdpLink::open(&link)
@@ -244,6 +261,7 @@ struct Sitl {
     next_gcs_state_us: u64,
     next_gcs_esc_us: u64,
     next_esc_info_us: u64,
+    next_gcs_outputs_us: u64,
     bad_actuators: u64,
     /// Actuator frames from an address other than the controller's (udpout target).
     foreign_actuators: u64,
@@ -251,6 +269,8 @@ struct Sitl {
     /// armed from then on), and the wall time of its arrival (lockstep waits on the wall).
     last_command: Option<(u64, Instant)>,
     report: SitlReport,
+    /// `--autopilot`: the vehicle's own controller and the take-over contract.
+    autopilot: Option<Autopilot>,
 }
 
 pub async fn run(
@@ -264,6 +284,11 @@ pub async fn run(
     let wire = Wire::new(1, 1, opts.tlog.as_deref(), signing).context("creating the tlog")?;
     let veh = SimVehicle::new(&scn);
     let period = Duration::from_micros(veh.period_us());
+    let autopilot = match (&scn.autopilot, opts.autopilot) {
+        (Some(a), true) => Some(Autopilot::new(a, &scn.vehicle, veh.period_us() as f64 * 1e-6)),
+        (None, true) => anyhow::bail!("--autopilot: the scenario has no [autopilot] table"),
+        _ => None,
+    };
     let mut s = Sitl {
         params: SitlParams::of(&scn),
         param_bad: 0,
@@ -283,10 +308,12 @@ pub async fn run(
         next_gcs_state_us: 0,
         next_gcs_esc_us: 0,
         next_esc_info_us: 0,
+        next_gcs_outputs_us: 0,
         bad_actuators: 0,
         foreign_actuators: 0,
         last_command: None,
         report: SitlReport::default(),
+        autopilot,
     };
     let mut tick = interval(period.div_f64(s.opts.speed));
     tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
@@ -337,7 +364,13 @@ pub async fn run(
                 if !s.opts.lockstep || s.veh.signal_cut || s.veh.in_failsafe() {
                     s.release_commands();
                     s.check_failsafe().await;
-                    let cmd = if s.veh.in_failsafe() { s.veh.failsafe_command() } else { s.held };
+                    let cmd = if s.veh.in_failsafe() {
+                        s.veh.failsafe_command()
+                    } else if s.autopilot.is_some() {
+                        s.autopilot_output().await
+                    } else {
+                        s.held
+                    };
                     s.advance(&cmd).await;
                     if !s.opts.lockstep || s.veh.in_failsafe() {
                         s.send_state().await;
@@ -385,7 +418,10 @@ impl Sitl {
             .is_some_and(|d| self.veh.time_us() as f64 >= d * 1e6)
     }
 
-    async fn on_message(&mut self, _h: &MavHeader, m: &MavMessage, from_gcs: bool) {
+    async fn on_message(&mut self, h: &MavHeader, m: &MavMessage, from_gcs: bool) {
+        if self.autopilot.is_some() && self.on_autopilot_message(h, m, from_gcs).await {
+            return;
+        }
         match m {
             MavMessage::HIL_ACTUATOR_CONTROLS(a) if !from_gcs => {
                 let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
@@ -460,6 +496,138 @@ impl Sitl {
                 self.param_set(p).await
             }
             _ => {}
+        }
+    }
+
+    /// `--autopilot`: the motors' command this period (the mixer, or the companion's override),
+    /// reported as SERVO_OUTPUT_RAW before the period is flown.
+    async fn autopilot_output(&mut self) -> [f64; 4] {
+        let t = self.veh.time_us();
+        let state = *self.veh.measured();
+        let Some(ap) = self.autopilot.as_mut() else {
+            return self.held;
+        };
+        let (out, ev) = ap.step(t, &state);
+        let stale = ap.takeover().stale_periods;
+        let text = match ev {
+            Some(TakeoverEvent::Stale) => Some((
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!("override stale: mixer flies ({stale} periods)"),
+            )),
+            Some(TakeoverEvent::Fresh) => {
+                Some((MavSeverity::MAV_SEVERITY_INFO, "override fresh".to_string()))
+            }
+            Some(TakeoverEvent::Lapsed) => Some((
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "override released: mixer flies".to_string(),
+            )),
+            None => None,
+        };
+        if let Some((sev, text)) = text {
+            if ev != Some(TakeoverEvent::Stale) || stale <= 3 || stale.is_power_of_two() {
+                tracing::warn!("{text}");
+                self.gcs_status(sev, &text).await;
+            }
+        }
+        if let Some(map) = self.scn.vehicle.pwm {
+            let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
+            let m = MavMessage::SERVO_OUTPUT_RAW(servo_output_raw_from_speeds(
+                t, &out, &map, omega_max,
+            ));
+            self.emit(false, m.clone()).await;
+            if t >= self.next_gcs_outputs_us {
+                self.next_gcs_outputs_us = t + (1e6 / self.scn.telemetry.gcs_state_hz) as u64;
+                self.emit(true, m).await;
+            }
+        }
+        out
+    }
+
+    /// `--autopilot`: the take-over contract's messages and the set-points. Whether `m` was
+    /// handled here.
+    async fn on_autopilot_message(&mut self, h: &MavHeader, m: &MavMessage, from_gcs: bool) -> bool {
+        let t = self.veh.time_us();
+        let who = (h.system_id as u8, h.component_id);
+        let Some(ap) = self.autopilot.as_mut() else {
+            return false;
+        };
+        match m {
+            MavMessage::HIL_ACTUATOR_CONTROLS(a) if !from_gcs => {
+                let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
+                let cmd = speeds_from_actuators(a, omega_max);
+                if cmd.clamped + cmd.nan > 0 {
+                    self.bad_actuators += u64::from(cmd.clamped + cmd.nan);
+                }
+                if !ap.command(t, who, cmd.speeds) {
+                    let n = ap.takeover().ignored;
+                    if n <= 3 || n.is_power_of_two() {
+                        tracing::warn!(
+                            "actuators from {}/{} ignored: no claim ({n} so far)",
+                            who.0,
+                            who.1
+                        );
+                    }
+                }
+                true
+            }
+            MavMessage::COMMAND_LONG(c) if addressed(c) && c.command == TAKEOVER_COMMAND => {
+                let (result, text) = if c.param1 == 1.0 {
+                    match ap.claim(t, who) {
+                        ClaimAnswer::Accepted => (
+                            MavResult::MAV_RESULT_ACCEPTED,
+                            format!("motors claimed by {}/{}", who.0, who.1),
+                        ),
+                        ClaimAnswer::DeniedDisarmed => (
+                            MavResult::MAV_RESULT_DENIED,
+                            "claim refused: disarmed".to_string(),
+                        ),
+                        ClaimAnswer::DeniedTaken => (
+                            MavResult::MAV_RESULT_DENIED,
+                            "claim refused: motors held".to_string(),
+                        ),
+                    }
+                } else if c.param1 == 0.0 {
+                    ap.release(who);
+                    (MavResult::MAV_RESULT_ACCEPTED, "motors released".to_string())
+                } else {
+                    (MavResult::MAV_RESULT_DENIED, "claim: bad param1".to_string())
+                };
+                tracing::info!("{text}");
+                let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                    command: c.command,
+                    result,
+                    progress: 0,
+                    result_param2: 0,
+                    target_system: who.0,
+                    target_component: who.1,
+                });
+                if from_gcs {
+                    if let Some(g) = self.gcs.as_ref() {
+                        self.wire.send(g, &ack).await;
+                    }
+                } else {
+                    self.wire.send(&self.link, &ack).await;
+                }
+                self.gcs_status(MavSeverity::MAV_SEVERITY_NOTICE, &text).await;
+                true
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) if ours(p.target_system, p.target_component) => {
+                let v = nalgebra::Vector3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+                let position_ignored = p.type_mask.bits() & 0b111 != 0;
+                if p.coordinate_frame == crate::link::dialect::MavFrame::MAV_FRAME_LOCAL_NED
+                    && !position_ignored
+                    && v.iter().all(|x| x.is_finite() && x.abs() < 1e4)
+                    && v.z <= 0.0
+                {
+                    tracing::info!("autopilot target {v:?}");
+                    ap.set_target(v);
+                } else {
+                    self.param_bad += 1;
+                    tracing::warn!("autopilot: position target refused: {:?}", p.coordinate_frame);
+                }
+                true
+            }
+            _ => false,
         }
     }
 
@@ -560,6 +728,9 @@ impl Sitl {
                     east,
                 } => {
                     self.report.touchdown = Some(e);
+                    if let Some(ap) = self.autopilot.as_mut() {
+                        ap.disarm(); // its land detector: the claim lapses with it
+                    }
                     self.gcs_status(
                         MavSeverity::MAV_SEVERITY_INFO,
                         &format!("touchdown {vertical_speed:.2} m/s"),
@@ -743,11 +914,19 @@ impl Sitl {
         let armed = self.veh.plant().rotor_speeds().iter().any(|w| *w > 0.0);
         let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
         mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, armed);
-        mode.set(MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED, true);
+        mode.set(MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED, self.autopilot.is_none());
+        if let Some(ap) = &self.autopilot {
+            mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, ap.armed());
+        }
         let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             custom_mode: 0,
             mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            // As ArduPilot announces itself; the plain SITL is a generic HIL vehicle.
+            autopilot: if self.autopilot.is_some() {
+                MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+            } else {
+                MavAutopilot::MAV_AUTOPILOT_GENERIC
+            },
             base_mode: mode,
             system_status: if armed {
                 MavState::MAV_STATE_ACTIVE
@@ -793,6 +972,19 @@ impl Sitl {
         let (rpm, volt, amp) = (esc.speed_rad_s, esc.voltage_v, esc.current_a);
         self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s)))
             .await;
+        if self.autopilot.is_some() {
+            // What PX4 and ArduPilot stream to a companion besides (or instead of) ODOMETRY.
+            self.emit(
+                false,
+                MavMessage::ATTITUDE_QUATERNION(attitude_quaternion_from_state(t, &s)),
+            )
+            .await;
+            self.emit(
+                false,
+                MavMessage::LOCAL_POSITION_NED(local_position_ned_from_state(t, &s)),
+            )
+            .await;
+        }
         let tel = self.scn.telemetry;
         let esc_on = self.opts.esc_telemetry
             && self

@@ -19,4 +19,5 @@ pub mod rotors;
 pub mod safety;
 pub mod state;
 pub mod supervisor;
+pub mod takeover;
 pub mod vehicle;

@@ -808,3 +808,129 @@ mod tests {
         assert!(m.actuator[4..].iter().all(|&a| a == 0.0));
     }
 }
+
+// Autopilot motor outputs (the monitor role, `flight::takeover`). Servo channel n is motor n:
+// the autopilot's output n must drive birotor's motor n (README, "Beside an autopilot").
+
+/// Motor speeds (rad/s) → SERVO_OUTPUT_RAW in PWM µs through the vehicle's map, as ArduPilot
+/// reports its outputs; `time_usec` is the low 32 bits of vehicle time (the field is 32 bits).
+pub fn servo_output_raw_from_speeds(
+    time_usec: u64,
+    speeds: &[f64; MOTORS],
+    map: &crate::flight::vehicle::PwmMap,
+    omega_max: f64,
+) -> super::dialect::SERVO_OUTPUT_RAW_DATA {
+    let pwm = speeds.map(|w| {
+        let s = if valid_omega_max(omega_max) && w.is_finite() {
+            w / omega_max
+        } else {
+            0.0
+        };
+        map.pwm_us(s).round().clamp(0.0, f64::from(u16::MAX)) as u16
+    });
+    super::dialect::SERVO_OUTPUT_RAW_DATA {
+        time_usec: time_usec as u32,
+        servo1_raw: pwm[0],
+        servo2_raw: pwm[1],
+        servo3_raw: pwm[2],
+        servo4_raw: pwm[3],
+        ..Default::default()
+    }
+}
+
+/// SERVO_OUTPUT_RAW (port 0, channels 1–4) → motor speeds (rad/s) and its 32-bit stamp.
+/// A width of 0 (channel not output) or above 3000 µs is rejected.
+pub fn speeds_from_servo_output_raw(
+    m: &super::dialect::SERVO_OUTPUT_RAW_DATA,
+    map: &crate::flight::vehicle::PwmMap,
+    omega_max: f64,
+) -> Result<(u32, [f64; MOTORS]), Rejected> {
+    if m.port != 0 {
+        return Err(Rejected::Range {
+            field: "servo_output_raw.port",
+            value: f64::from(m.port),
+            limit: 0.0,
+        });
+    }
+    let raw = [m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw];
+    let mut out = [0.0; MOTORS];
+    for (w, &p) in out.iter_mut().zip(&raw) {
+        if p == 0 || p > 3000 {
+            return Err(Rejected::Range {
+                field: "servo_output_raw.servo_raw",
+                value: f64::from(p),
+                limit: 3000.0,
+            });
+        }
+        *w = map.speed_fraction(f64::from(p)) * omega_max;
+    }
+    Ok((m.time_usec, out))
+}
+
+/// A 32-bit microsecond stamp lifted to the 64-bit vehicle time nearest `near_us` (it wraps
+/// every 71.6 minutes).
+pub fn lift_time_u32(stamp: u32, near_us: u64) -> u64 {
+    let base = near_us & !0xffff_ffff;
+    let candidates = [
+        base.wrapping_sub(1 << 32) | u64::from(stamp),
+        base | u64::from(stamp),
+        base.wrapping_add(1 << 32) | u64::from(stamp),
+    ];
+    candidates
+        .into_iter()
+        .min_by_key(|c| c.abs_diff(near_us))
+        .unwrap_or(u64::from(stamp))
+}
+
+#[cfg(test)]
+mod servo_tests {
+    use super::*;
+    use crate::flight::vehicle::PwmMap;
+
+    #[test]
+    fn pwm_round_trips_through_the_map_within_a_microsecond() {
+        for e in [0.0, 0.65, 1.0] {
+            let map = PwmMap {
+                min_us: 1000.0,
+                max_us: 2000.0,
+                thrust_expo: e,
+            };
+            assert_eq!(map.pwm_us(0.0), 1000.0);
+            assert_eq!(map.pwm_us(1.0), 2000.0);
+            assert!((map.speed_fraction(1500.0) - (0.5 * (1.0 - e) + 0.25 * e).sqrt()).abs() < 1e-12);
+            let speeds = [0.0, 300.0, 531.0, 940.0];
+            let m = servo_output_raw_from_speeds(7, &speeds, &map, 940.0);
+            let (t, back) = speeds_from_servo_output_raw(&m, &map, 940.0).unwrap();
+            assert_eq!(t, 7);
+            for (a, b) in speeds.iter().zip(&back) {
+                // 0.5 µs of rounding is at most dω/dpwm · 0.5; near 0 with expo 0 the slope is
+                // steep (√x), so compare in PWM instead.
+                assert!((map.pwm_us(a / 940.0) - map.pwm_us(b / 940.0)).abs() <= 0.5 + 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_servo_outputs_are_rejected_and_stamps_lift_across_the_wrap() {
+        let map = PwmMap {
+            min_us: 1000.0,
+            max_us: 2000.0,
+            thrust_expo: 0.65,
+        };
+        let mut m = servo_output_raw_from_speeds(0, &[500.0; 4], &map, 940.0);
+        m.servo3_raw = 0;
+        assert!(speeds_from_servo_output_raw(&m, &map, 940.0).is_err());
+        m.servo3_raw = 1500;
+        m.port = 1;
+        assert!(speeds_from_servo_output_raw(&m, &map, 940.0).is_err());
+        assert_eq!(lift_time_u32(5, 10), 5);
+        let near = (1u64 << 32) + 100;
+        assert_eq!(lift_time_u32(u32::MAX - 9, near), (1u64 << 32) - 10);
+        assert_eq!(lift_time_u32(50, near), (1u64 << 32) + 50);
+    }
+}
+
+/// The take-over claim (`flight::takeover`): COMMAND_LONG with this command, param1 = 1 to claim
+/// the motors, 0 to release them; answered with COMMAND_ACK. A user command, so that no
+/// autopilot acts on it by itself (ArduPilot's bridge blocks it from the firmware's handler).
+pub const TAKEOVER_COMMAND: super::dialect::MavCmd = super::dialect::MavCmd::MAV_CMD_USER_1;

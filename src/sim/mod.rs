@@ -1,4 +1,5 @@
 //! The offline simulator: scenarios, runs over the plant, and their report.
+pub mod autopilot;
 pub mod campaign;
 pub mod delay;
 pub mod envelope;

@@ -43,6 +43,9 @@ pub struct SitlScenario {
     /// table here); none: the ideal plant.
     #[serde(default)]
     pub plant: Option<PlantModel>,
+    /// The autopilot `birotor sitl --autopilot` flies with (`sim::autopilot`).
+    #[serde(default)]
+    pub autopilot: Option<crate::sim::autopilot::AutopilotConfig>,
 }
 
 /// The actuator-timeout failsafe of a real autopilot.
@@ -175,6 +178,9 @@ impl Validate for SitlScenario {
         self.signing.validate().map_err(|e| e.within("signing"))?;
         if let Some(p) = &self.plant {
             p.validate().map_err(|e| e.within("plant"))?;
+        }
+        if let Some(a) = &self.autopilot {
+            a.validate().map_err(|e| e.within("autopilot"))?;
         }
         self.vehicle.validate().map_err(|e| e.within("vehicle"))
     }
