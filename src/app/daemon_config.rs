@@ -103,6 +103,10 @@ pub struct DaemonConfig {
     /// MAVLink 2 signing policy, used with `--signing-key`.
     #[serde(default)]
     pub signing: SigningConfig,
+    /// The monitor role's claim of the autopilot's motors (`flight::takeover`); required when
+    /// `supervisor.nominal = "monitor"`.
+    #[serde(default)]
+    pub takeover: Option<crate::flight::takeover::ClaimerConfig>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -196,6 +200,24 @@ impl Validate for DaemonConfig {
             .validate()
             .map_err(|e| e.within("supervisor"))?;
         self.clock.validate().map_err(|e| e.within("clock"))?;
+        match &self.takeover {
+            Some(t) => t.validate().map_err(|e| e.within("takeover"))?,
+            None if self.supervisor.nominal == crate::flight::supervisor::NominalRole::Monitor => {
+                return Err(KeyError::new(
+                    "takeover",
+                    "is required in the monitor role (supervisor.nominal = \"monitor\")",
+                ))
+            }
+            None => {}
+        }
+        if self.supervisor.nominal == crate::flight::supervisor::NominalRole::Monitor
+            && self.vehicle.pwm.is_none()
+        {
+            return Err(KeyError::new(
+                "vehicle.pwm",
+                "is required in the monitor role: the autopilot's outputs are PWM",
+            ));
+        }
         let stale = &self.supervisor.stale;
         if !(self.link.vehicle_release_s.is_finite()
             && self.link.vehicle_release_s >= stale.report_after_s

@@ -729,7 +729,7 @@ impl Sitl {
                 } => {
                     self.report.touchdown = Some(e);
                     if let Some(ap) = self.autopilot.as_mut() {
-                        ap.disarm(); // its land detector: the claim lapses with it
+                        ap.touchdown(); // its land detector (not while a companion holds it)
                     }
                     self.gcs_status(
                         MavSeverity::MAV_SEVERITY_INFO,

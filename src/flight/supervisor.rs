@@ -391,6 +391,9 @@ pub struct Supervisor {
     quad_landing: Option<QuadLanding>,
     /// The recovery's gains for each pair (1+3, 2+4), when a recovery is configured.
     schedules: Option<[GainSchedule; 2]>,
+    /// Monitor role: the autopilot's reported motor outputs (core time, rad/s), newest and the
+    /// one before it (`on_outputs`).
+    outputs: [Option<(u64, [f64; 4])>; 2],
 }
 
 impl Supervisor {
@@ -425,6 +428,7 @@ impl Supervisor {
             flown: None,
             stale: StaleRung::Fresh,
             quad_landing: None,
+            outputs: [None; 2],
             schedules: cfg.recovery.as_ref().map(|r| {
                 [Pair::Pitch13, Pair::Roll24].map(|p| GainSchedule::new(r, vehicle, p, period_s))
             }),
@@ -510,11 +514,55 @@ impl Supervisor {
         self.target.map(|t| t.position)
     }
 
+    /// Monitor role: the autopilot's motor outputs at core time `time_us` (rad/s, from its
+    /// SERVO_OUTPUT_RAW), driving the motors from then on. In NOMINAL they, not this
+    /// supervisor's unsent quadrotor commands, are what the detector and the predictor judge the
+    /// vehicle against. Older or repeated reports are ignored.
+    pub fn on_outputs(&mut self, time_us: u64, speeds: [f64; 4]) {
+        if self.outputs[0].is_some_and(|(t, _)| time_us <= t) {
+            return;
+        }
+        self.outputs = [Some((time_us, speeds)), self.outputs[0]];
+    }
+
+    /// Whether the autopilot's outputs stand in for this supervisor's commands: monitor role,
+    /// NOMINAL, and reported.
+    fn watching_outputs(&self) -> bool {
+        matches!(self.phase, Phase::Nominal) && self.outputs_fresh()
+    }
+
+    /// Monitor role, and an output reported for this control period or the one before (the
+    /// autopilot should stream SERVO_OUTPUT_RAW every period; older reports are not trusted to
+    /// judge the motors by).
+    fn outputs_fresh(&self) -> bool {
+        let now = self.last_time_us.unwrap_or(0);
+        let window = (2.0 * self.period_s * 1e6).round() as u64;
+        self.cfg.nominal == NominalRole::Monitor
+            && self.outputs[0].is_some_and(|(t, _)| t + window >= now)
+    }
+
+    /// The command the motors execute: in the monitor role the autopilot's fresh output
+    /// reported before `before_us` (None: the newest; in EMERGENCY this shows whether the
+    /// override is in effect), else the oldest of ours still in flight or the last sent.
+    fn executing(&self, before_us: Option<u64>) -> [f64; 4] {
+        if self.outputs_fresh() {
+            let pick = self
+                .outputs
+                .iter()
+                .flatten()
+                .find(|(t, _)| before_us.is_none_or(|b| *t < b));
+            if let Some((_, s)) = pick {
+                return *s;
+            }
+        }
+        *self.predictor.in_effect().unwrap_or(&self.last.speeds)
+    }
+
     /// ESC_STATUS (or ESC_TELEMETRY_1_TO_4) arrived.
     pub fn on_esc(&mut self, s: &EscSample) -> Events {
         let mut ev = Events::default();
         // Judge the motors against what they are executing, not what was just sent.
-        let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        let cmd = self.executing(None);
         let d = self.detector.update(&cmd, s);
         self.after_detector(d, &mut ev);
         checked(ev)
@@ -523,7 +571,7 @@ impl Supervisor {
     /// ESC_INFO arrived.
     pub fn on_esc_flags(&mut self, f: &EscFlags) -> Events {
         let mut ev = Events::default();
-        let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        let cmd = self.executing(None);
         let d = self.detector.update_flags(&cmd, f);
         self.after_detector(d, &mut ev);
         checked(ev)
@@ -640,7 +688,7 @@ impl Supervisor {
         }
         let last = self.last_time_us.filter(|&t| time_us > t)?;
         let from = self.flown?;
-        let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        let cmd = self.executing(None);
         let dt = (time_us - last) as f64 * 1e-6;
         let state = self.predictor.propagate(&from, &cmd, dt);
         let mut ev = Events::default();
@@ -654,10 +702,12 @@ impl Supervisor {
         if let Some(d) = self.detector.tick(time_us) {
             self.on_failure(d, ev);
         }
-        // The motion cue judges the vehicle against the commands it flies: only while this
-        // supervisor flies the quadrotor (in monitor role the autopilot's outputs are not known).
-        if matches!(self.phase, Phase::Nominal) && self.cfg.nominal == NominalRole::Fly {
-            let cmd = *self.predictor.in_effect().unwrap_or(&self.last.speeds);
+        // The motion cue judges the vehicle against the commands that fly it: this supervisor's
+        // own in the fly role, the autopilot's reported outputs in the monitor role.
+        if matches!(self.phase, Phase::Nominal)
+            && (self.cfg.nominal == NominalRole::Fly || self.watching_outputs())
+        {
+            let cmd = self.executing(Some(time_us));
             let rates = measured.map(|m| &m.body_rates);
             if let Some(d) = self.detector.motion(time_us, rates, &cmd) {
                 self.on_failure(d, ev);
@@ -699,7 +749,13 @@ impl Supervisor {
                 Command::OFF
             }
         };
-        self.predictor.record(&cmd.speeds);
+        // Beside an autopilot, what flies is its output, not the unsent command.
+        let flying = if self.watching_outputs() {
+            self.executing(None)
+        } else {
+            cmd.speeds
+        };
+        self.predictor.record(&flying);
         self.last = cmd;
     }
 

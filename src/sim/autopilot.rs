@@ -54,6 +54,8 @@ pub struct Autopilot {
     next: usize,
     takeover: Takeover,
     armed: bool,
+    /// On the ground after a flight (disarms once nobody holds the motors).
+    landed: bool,
     /// The mixer's output this period (what the autopilot's own controller asks).
     mixer: [f64; 4],
 }
@@ -69,6 +71,7 @@ impl Autopilot {
             next: 0,
             takeover: Takeover::new(cfg.takeover),
             armed: true,
+            landed: false,
             mixer: [0.0; 4],
         }
     }
@@ -77,7 +80,15 @@ impl Autopilot {
         self.armed
     }
 
-    /// The vehicle touched down: the autopilot disarms (its land detector), the claim lapses.
+    /// The vehicle touched down: the autopilot disarms (its land detector) unless a companion
+    /// holds the motors; then it disarms when the claim ends.
+    pub fn touchdown(&mut self) {
+        self.landed = true;
+        if self.takeover.claimant().is_none() {
+            self.armed = false;
+        }
+    }
+
     pub fn disarm(&mut self) {
         self.armed = false;
     }
@@ -125,6 +136,9 @@ impl Autopilot {
             position: state.position,
             yaw: state.euler().z,
         });
+        if self.landed && self.takeover.claimant().is_none() {
+            self.armed = false;
+        }
         self.mixer = if self.armed {
             self.quad.step(state, &target).speeds
         } else {

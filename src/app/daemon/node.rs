@@ -35,6 +35,8 @@ use nalgebra::Vector3;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
+mod monitor;
+
 /// What the daemon drops and why, one counter per cause; sent to the ground station as
 /// NAMED_VALUE_INT (names of at most 10 characters) and logged when the daemon stops.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -88,6 +90,12 @@ pub struct Counters {
     pub rx_other: u64,
     /// Steps down the safety monitor's fallback ladder.
     pub fallbacks: u64,
+    // Beside an autopilot (the monitor role).
+    /// SERVO_OUTPUT_RAW used; dropped (bad width, other port, no PWM map).
+    pub out_ok: u64,
+    pub out_bad: u64,
+    /// Answers to our claim of the motors.
+    pub ovr_ack: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -183,6 +191,8 @@ pub struct Node {
     streams: Streams,
     /// Detector disagreements already reported.
     disagreed_seen: u64,
+    /// The monitor role's claim of the autopilot's motors.
+    claimer: Option<crate::flight::takeover::Claimer>,
 }
 
 /// Rates of the daemon's periodic messages; the shell's timers follow them.
@@ -278,6 +288,7 @@ impl Node {
             euler: None,
             origin: None,
             disagreed_seen: 0,
+            claimer: cfg.takeover.map(crate::flight::takeover::Claimer::new),
             report: DaemonReport {
                 law: Some(cfg.supervisor.law),
                 ..Default::default()
@@ -344,6 +355,9 @@ impl Node {
             + c.prm_refused
             + c.prm_unknown
             + c.rx_other
+            + c.out_ok
+            + c.out_bad
+            + c.ovr_ack
     }
 
     /// The address the vehicle link is locked to.
@@ -470,6 +484,7 @@ impl Node {
                 | MavMessage::ESC_STATUS(_)
                 | MavMessage::ESC_INFO(_)
                 | MavMessage::ESC_TELEMETRY_1_TO_4(_)
+                | MavMessage::SERVO_OUTPUT_RAW(_)
         );
         if is_state && !self.is_vehicle(h) {
             self.counters.st_source += 1;
@@ -538,6 +553,8 @@ impl Node {
                 let s = esc_status_from_telemetry_1_to_4(e, self.vehicle_us);
                 self.on_esc(&s, now, out);
             }
+            MavMessage::SERVO_OUTPUT_RAW(o) => self.on_servo_outputs(o, out),
+            MavMessage::COMMAND_ACK(a) if self.is_vehicle(h) && self.on_vehicle_ack(a, out) => {}
             MavMessage::COMMAND_LONG(c) => {
                 if !self.for_us(c.target_system, c.target_component) {
                     self.counters.cmd_other += 1;
@@ -684,6 +701,7 @@ impl Node {
         let (cmd, ev) = self.sup.step(core, &state);
         if cmd.send {
             self.actuate(t, &cmd, out);
+            self.claim_if_due(out);
         }
         if self.record {
             let p = state.position;
@@ -1451,11 +1469,12 @@ impl Node {
     }
 
     /// Every counter by its NAMED_VALUE_INT name.
-    pub fn counter_list(&self) -> [(&'static str, u64); 42] {
+    pub fn counter_list(&self) -> [(&'static str, u64); 47] {
         let c = self.counters;
         let d = self.decode;
         let k = self.clock.counters();
         let det = self.sup.detector_counters();
+        let claim = self.claim_counters();
         [
             ("dg_empty", c.dg_empty),
             ("dg_foreign", c.dg_foreign),
@@ -1499,6 +1518,11 @@ impl Node {
             ("safety", c.fallbacks),
             ("det_conf", det.confirmed),
             ("det_disagr", det.disagreed),
+            ("out_ok", c.out_ok),
+            ("out_bad", c.out_bad),
+            claim[0],
+            claim[1],
+            claim[2],
         ]
     }
 
