@@ -17,9 +17,17 @@ if [[ ! -x .venv/bin/python ]]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r sitl/requirements.txt
 
+# The ArduPilot bridge: syntax with luac (Debian's lua5.4) when installed; its unit tests
+# (tests/lua, in lupa's Lua 5.3) load and compile it in any case.
+if command -v luac >/dev/null 2>&1; then
+    luac -p autopilot/ardupilot/*.lua
+else
+    echo "note: luac not found; autopilot/ardupilot/*.lua compile-checked by lupa only" >&2
+fi
+
 export MAVLINK20=1
 rc=0
-.venv/bin/python -m pytest tests/e2e -q -p no:cacheprovider "$@" || rc=$?
+.venv/bin/python -m pytest tests/e2e tests/lua -q -p no:cacheprovider "$@" || rc=$?
 if [[ $rc -eq 5 ]]; then
     echo "error: pytest collected no tests" >&2
     exit 1
