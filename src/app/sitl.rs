@@ -2,12 +2,12 @@
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
 use super::wire::{shutdown_signal, Wire};
 use crate::config::params::{self, Apply, Kind, Param};
-use crate::link::convert::{
-    attitude_from_state, attitude_quaternion_from_state, esc_failure_flags, esc_info_message, esc_status_message,
-    local_position_ned_from_state, odometry_from_state, servo_output_raw_from_speeds,
-    speeds_from_actuators, TAKEOVER_COMMAND,
-};
 use crate::flight::takeover::{ClaimAnswer, TakeoverEvent};
+use crate::link::convert::{
+    attitude_from_state, attitude_quaternion_from_state, esc_failure_flags, esc_info_message,
+    esc_status_message, local_position_ned_from_state, odometry_from_state,
+    servo_output_raw_from_speeds, speeds_from_actuators, TAKEOVER_COMMAND,
+};
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
     COMMAND_LONG_DATA, HEARTBEAT_DATA,
@@ -285,7 +285,11 @@ pub async fn run(
     let veh = SimVehicle::new(&scn);
     let period = Duration::from_micros(veh.period_us());
     let autopilot = match (&scn.autopilot, opts.autopilot) {
-        (Some(a), true) => Some(Autopilot::new(a, &scn.vehicle, veh.period_us() as f64 * 1e-6)),
+        (Some(a), true) => Some(Autopilot::new(
+            a,
+            &scn.vehicle,
+            veh.period_us() as f64 * 1e-6,
+        )),
         (None, true) => anyhow::bail!("--autopilot: the scenario has no [autopilot] table"),
         _ => None,
     };
@@ -545,7 +549,12 @@ impl Sitl {
 
     /// `--autopilot`: the take-over contract's messages and the set-points. Whether `m` was
     /// handled here.
-    async fn on_autopilot_message(&mut self, h: &MavHeader, m: &MavMessage, from_gcs: bool) -> bool {
+    async fn on_autopilot_message(
+        &mut self,
+        h: &MavHeader,
+        m: &MavMessage,
+        from_gcs: bool,
+    ) -> bool {
         let t = self.veh.time_us();
         let who = (h.system_id as u8, h.component_id);
         let Some(ap) = self.autopilot.as_mut() else {
@@ -588,9 +597,15 @@ impl Sitl {
                     }
                 } else if c.param1 == 0.0 {
                     ap.release(who);
-                    (MavResult::MAV_RESULT_ACCEPTED, "motors released".to_string())
+                    (
+                        MavResult::MAV_RESULT_ACCEPTED,
+                        "motors released".to_string(),
+                    )
                 } else {
-                    (MavResult::MAV_RESULT_DENIED, "claim: bad param1".to_string())
+                    (
+                        MavResult::MAV_RESULT_DENIED,
+                        "claim: bad param1".to_string(),
+                    )
                 };
                 tracing::info!("{text}");
                 let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
@@ -608,10 +623,13 @@ impl Sitl {
                 } else {
                     self.wire.send(&self.link, &ack).await;
                 }
-                self.gcs_status(MavSeverity::MAV_SEVERITY_NOTICE, &text).await;
+                self.gcs_status(MavSeverity::MAV_SEVERITY_NOTICE, &text)
+                    .await;
                 true
             }
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) if ours(p.target_system, p.target_component) => {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p)
+                if ours(p.target_system, p.target_component) =>
+            {
                 let v = nalgebra::Vector3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
                 let position_ignored = p.type_mask.bits() & 0b111 != 0;
                 if p.coordinate_frame == crate::link::dialect::MavFrame::MAV_FRAME_LOCAL_NED
@@ -623,7 +641,10 @@ impl Sitl {
                     ap.set_target(v);
                 } else {
                     self.param_bad += 1;
-                    tracing::warn!("autopilot: position target refused: {:?}", p.coordinate_frame);
+                    tracing::warn!(
+                        "autopilot: position target refused: {:?}",
+                        p.coordinate_frame
+                    );
                 }
                 true
             }
@@ -914,7 +935,10 @@ impl Sitl {
         let armed = self.veh.plant().rotor_speeds().iter().any(|w| *w > 0.0);
         let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
         mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, armed);
-        mode.set(MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED, self.autopilot.is_none());
+        mode.set(
+            MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED,
+            self.autopilot.is_none(),
+        );
         if let Some(ap) = &self.autopilot {
             mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, ap.armed());
         }

@@ -157,9 +157,9 @@ impl Takeover {
             self.source = Source::Mixer;
             return (*mixer, Some(TakeoverEvent::Lapsed));
         }
-        let fresh = self
-            .command
-            .filter(|(t, _)| (now_us.saturating_sub(*t) as f64 * 1e-6) < self.cfg.command_timeout_s);
+        let fresh = self.command.filter(|(t, _)| {
+            (now_us.saturating_sub(*t) as f64 * 1e-6) < self.cfg.command_timeout_s
+        });
         let (out, source) = match fresh {
             Some((_, s)) => (s, Source::Companion),
             None => (*mixer, Source::Mixer),
@@ -352,12 +352,21 @@ mod tests {
         // Fresh at 10 and 20 ms (age 0 and 10 ms < 15 ms), stale at 25 ms.
         assert_eq!(t.output(10_000, true, &MIX), (CMD, None));
         assert_eq!(t.output(20_000, true, &MIX), (CMD, None));
-        assert_eq!(t.output(25_000, true, &MIX), (MIX, Some(TakeoverEvent::Stale)));
+        assert_eq!(
+            t.output(25_000, true, &MIX),
+            (MIX, Some(TakeoverEvent::Stale))
+        );
         assert!(t.command(30_000, ME, CMD));
-        assert_eq!(t.output(30_000, true, &MIX), (CMD, Some(TakeoverEvent::Fresh)));
+        assert_eq!(
+            t.output(30_000, true, &MIX),
+            (CMD, Some(TakeoverEvent::Fresh))
+        );
         // Half a second without a command: the claim lapses.
         assert_eq!(t.output(529_000, true, &MIX).1, Some(TakeoverEvent::Stale));
-        assert_eq!(t.output(530_000, true, &MIX), (MIX, Some(TakeoverEvent::Lapsed)));
+        assert_eq!(
+            t.output(530_000, true, &MIX),
+            (MIX, Some(TakeoverEvent::Lapsed))
+        );
         assert_eq!(t.claimant(), None);
         assert!(!t.command(540_000, ME, CMD));
     }

@@ -897,7 +897,9 @@ mod servo_tests {
             };
             assert_eq!(map.pwm_us(0.0), 1000.0);
             assert_eq!(map.pwm_us(1.0), 2000.0);
-            assert!((map.speed_fraction(1500.0) - (0.5 * (1.0 - e) + 0.25 * e).sqrt()).abs() < 1e-12);
+            assert!(
+                (map.speed_fraction(1500.0) - (0.5 * (1.0 - e) + 0.25 * e).sqrt()).abs() < 1e-12
+            );
             let speeds = [0.0, 300.0, 531.0, 940.0];
             let m = servo_output_raw_from_speeds(7, &speeds, &map, 940.0);
             let (t, back) = speeds_from_servo_output_raw(&m, &map, 940.0).unwrap();

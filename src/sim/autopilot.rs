@@ -38,7 +38,7 @@ impl Validate for AutopilotConfig {
             crate::config::duration(&format!("setpoints[{i}].t_s"), s.t_s)?;
             if !s.position_m.iter().all(|v| v.is_finite()) || s.position_m[2] > 0.0 {
                 return Err(KeyError::new(
-                    &format!("setpoints[{i}].position_m"),
+                    format!("setpoints[{i}].position_m"),
                     "must be finite and at or above the ground (z <= 0, NED)",
                 ));
             }
