@@ -320,7 +320,14 @@ pub async fn run(
         autopilot,
     };
     let mut tick = interval(period.div_f64(s.opts.speed));
-    tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    // As an autopilot, a late tick is not made up in a burst: a burst would advance vehicle time
+    // by several periods before the companion could answer, and its override would look stale
+    // through the simulator's own lateness, not the companion's.
+    tick.set_missed_tick_behavior(if s.autopilot.is_some() {
+        MissedTickBehavior::Delay
+    } else {
+        MissedTickBehavior::Burst
+    });
     let mut heartbeat = interval(Duration::from_secs(1));
     let mut resend = interval(Duration::from_millis(50));
     resend.set_missed_tick_behavior(MissedTickBehavior::Delay);

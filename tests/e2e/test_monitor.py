@@ -5,6 +5,9 @@ those outputs, sends nothing until a failure, then claims the motors (COMMAND_LO
 MAV_CMD_USER_1, param1 = 1, acknowledged) and flies the emergency (README, "Beside an
 autopilot"). Real time at speed 1 where the override's 15 ms timeout is the point."""
 import math
+import os
+import signal
+import time
 
 import birotor_mav as bm
 import fly_scenario
@@ -58,6 +61,13 @@ def assert_silent_until_the_failure_then_claimed(r, tlog):
     assert texts_of(r, "sitl", "motors claimed by 1/191"), r["status_texts"]
 
 
+def first_touchdown_speed(r):
+    """The SITL's first "touchdown V m/s" (fly_scenario's td_vz is the last contact's)."""
+    texts = texts_of(r, "sitl", "touchdown ")
+    assert texts, r["status_texts"]
+    return float(texts[0].split()[1])
+
+
 def test_motor2_off_while_moving_is_detected_from_the_autopilots_outputs_claimed_and_landed(
         rig, tmp_path):
     tlog = start(rig, tmp_path, sitl=LEG)
@@ -65,6 +75,7 @@ def test_motor2_off_while_moving_is_detected_from_the_autopilots_outputs_claimed
     assert r["speed_at_failure_m_s"] >= 2.0, r
     # The fly role's bars (test_flight.py): within 0.2 m of the plan, under 0.5 m/s, ≤ 50 ms.
     assert_landed(r)
+    assert first_touchdown_speed(r) < 0.5, r
     assert 0.0 <= r["detection_latency_s"] <= 0.050, r
     text = detection_text(r)
     assert "motor 2" in text and "1+3" in text, text
@@ -79,10 +90,52 @@ def test_propeller_lost_while_moving_is_detected_claimed_and_landed(rig, tmp_pat
     r = fly_scenario.run(rig.gcs, motor=3, kind="prop", after=1.0, at_speed=2.0, timeout=90)
     assert r["speed_at_failure_m_s"] >= 2.0, r
     assert_landed(r)
+    assert first_touchdown_speed(r) < 0.5, r
     assert 0.0 <= r["detection_latency_s"] <= 0.150, r
     text = detection_text(r)
     assert "motor 3" in text and "2+4" in text, text
     assert_silent_until_the_failure_then_claimed(r, tlog)
+    # On the ground, the daemon gone: its last command goes stale after 15 ms (the mixer's
+    # outputs again), the claim lapses after 0.5 s, and the landed autopilot disarms.
+    gcs = rig.gcs
+    texts0 = len(gcs.texts)
+    rig.programs["daemon"].stop()
+    gcs.wait_text("override stale: mixer flies", 5, comp=bm.SITL, since=texts0)
+    gcs.wait_text("override released: mixer flies", 5, comp=bm.SITL, since=texts0)
+    n = len(gcs.modes)
+    gcs.wait_for(lambda: [m for m in gcs.modes[n:] if m[1] == bm.SITL], 5, "a SITL HEARTBEAT")
+    hb = gcs.heartbeats[bm.SITL]
+    assert hb.autopilot == bm.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert not hb.base_mode & bm.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "disarmed once released"
+
+
+def test_a_lapsed_override_is_noticed_from_the_outputs_and_claimed_again(rig, tmp_path):
+    # The daemon frozen (SIGSTOP) for 0.7 s in the emergency: the override goes stale, then the
+    # claim lapses (0.5 s) and the autopilot's mixer flies. Resumed, the daemon sees outputs
+    # unlike its commands (5 reports in a row), says so, counts it and claims again. 0.7 s of a
+    # quadrotor mixer with a dead motor may well end the flight: the re-claim is the point.
+    start(rig, tmp_path)
+    gcs = rig.gcs
+    gcs.wait_heartbeats()
+    gcs.wait_mode(bm.NOMINAL, 30)
+    gcs.wait_for(lambda: gcs.t is not None, 30, "the vehicle's LOCAL_POSITION_NED")
+    gcs.wait_vehicle_time(gcs.t + 1.0, 30)
+    texts0 = len(gcs.texts)
+    assert gcs.inject_motor(2, "off") == bm.mavlink.MAV_RESULT_ACCEPTED
+    gcs.wait_text("motors claimed", 5, comp=bm.DAEMON, since=texts0)
+    gcs.run_for(0.2)
+    pid = rig.programs["daemon"].proc.pid
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(0.7)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    gcs.wait_text("override released: mixer flies", 5, comp=bm.SITL, since=texts0)
+    gcs.wait_text("override not in effect: claiming again", 5, comp=bm.DAEMON, since=texts0)
+    gcs.wait_for(lambda: len([t for _, c, _, t in gcs.texts[texts0:]
+                              if c == bm.DAEMON and t == "motors claimed"]) >= 2, 5,
+                 "the second \"motors claimed\"")
+    gcs.wait_for(lambda: gcs.ints.get((bm.DAEMON, "ovr_stale"), 0) >= 1, 5, "ovr_stale >= 1")
 
 
 def test_a_refused_claim_is_said_counted_and_retried_until_the_motors_are_free(rig, tmp_path):
