@@ -261,3 +261,48 @@ fn a_missing_file_names_the_path() {
     let e = config::load::<Vehicle>(Path::new("config/nope.toml")).unwrap_err();
     assert!(e.to_string().contains("config/nope.toml"));
 }
+
+#[test]
+fn monitor_role_and_autopilot_values_are_rejected_with_the_key() {
+    // Issue 13: the take-over contract's numbers, the PWM map, the autopilot's set-points.
+    for (set, key) in [
+        ("vehicle.pwm.max_us=900", "vehicle.pwm.max_us"),
+        ("vehicle.pwm.thrust_expo=1.5", "vehicle.pwm.thrust_expo"),
+        ("takeover.retry_s=0", "takeover.retry_s"),
+        ("takeover.mismatch_reports=0", "takeover.mismatch_reports"),
+        ("takeover.match_tolerance=-1", "takeover.match_tolerance"),
+    ] {
+        names(&daemon_rejected(&[set]), key);
+    }
+    // The monitor role needs the claim's terms and the PWM map.
+    let mut cfg = DaemonConfig::load(
+        Path::new("config/daemon.toml"),
+        &["supervisor.nominal=\"monitor\"".to_string()],
+    )
+    .expect("the monitor role loads");
+    use birotor::config::Validate;
+    cfg.vehicle.pwm = None;
+    assert_eq!(cfg.validate().unwrap_err().key, "vehicle.pwm");
+    cfg.takeover = None;
+    assert_eq!(cfg.validate().unwrap_err().key, "takeover");
+    for (set, key) in [
+        (
+            "autopilot.takeover.command_timeout_s=0",
+            "autopilot.takeover.command_timeout_s",
+        ),
+        (
+            "autopilot.takeover.claim_timeout_s=0.01",
+            "autopilot.takeover.claim_timeout_s",
+        ),
+        (
+            "autopilot.setpoints=[{ t_s = 1.0, position_m = [0.0, 0.0, 5.0] }]",
+            "autopilot.setpoints[0].position_m",
+        ),
+        (
+            "autopilot.quad.max_speed_m_s=0",
+            "autopilot.quad.max_speed_m_s",
+        ),
+    ] {
+        names(&sitl_rejected(&[set]), key);
+    }
+}
