@@ -276,8 +276,13 @@ end
 mavlink:init(4, 10)
 mavlink:register_rx_msgid(MSG_COMMAND_LONG)
 mavlink:register_rx_msgid(MSG_HIL_ACTUATOR_CONTROLS)
--- The claim is the bridge's to answer, not the firmware's (which would say UNSUPPORTED).
-mavlink:block_command(MAV_CMD_USER_1)
-say(MAV_SEVERITY_NOTICE, "bridge ready")
+-- The claim is the bridge's to answer, not the firmware's (which would say UNSUPPORTED, and the
+-- companion would take that for a refusal).
+if mavlink.block_command then
+  mavlink:block_command(MAV_CMD_USER_1)
+  say(MAV_SEVERITY_NOTICE, "bridge ready")
+else
+  say(MAV_SEVERITY_WARNING, "no block_command: firmware too old")
+end
 
 return protected_wrapper()

@@ -113,10 +113,11 @@ def pwm_of(fraction):
 class Bridge:
     """The script under the stand-in, stepped by its own scheduling."""
 
-    def __init__(self):
+    def __init__(self, before=b""):
         # encoding=None: Lua strings are bytes both ways (frames are binary).
         self.lua = lupa.LuaRuntime(unpack_returned_tuples=True, encoding=None)
         self.lua.execute(STAND_IN.encode())
+        self.lua.execute(before)
         self.sim = self.lua.globals().sim
         chunk = self.lua.eval(b"function(src) return assert(load(src, '=birotor_bridge.lua')) end")
         self.fn, self.delay = chunk(SCRIPT.read_bytes())()
@@ -298,3 +299,9 @@ def test_the_pwm_map_is_the_vehicle_files():
     for s in [0.0, 0.25, 0.5, 0.564, 1.0]:
         x = (pwm_of(s) - PWM_MIN) / (PWM_MAX - PWM_MIN)
         assert abs(math.sqrt((1 - EXPO) * x + EXPO * x * x) - s) < 1.2e-3  # 0.5 µs of rounding
+
+
+def test_without_block_command_the_bridge_says_so():
+    # Older firmware: ArduPilot would also answer the claim UNSUPPORTED; the bridge warns.
+    b = Bridge(before=b"mavlink.block_command = nil")
+    assert b.texts() == ["birotor: no block_command: firmware too old"]
