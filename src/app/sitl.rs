@@ -262,6 +262,9 @@ struct Sitl {
     next_gcs_esc_us: u64,
     next_esc_info_us: u64,
     next_gcs_outputs_us: u64,
+    /// `--autopilot`: stale spells of the companion's override; set-points refused.
+    override_spells: u64,
+    targets_bad: u64,
     bad_actuators: u64,
     /// Actuator frames from an address other than the controller's (udpout target).
     foreign_actuators: u64,
@@ -313,6 +316,8 @@ pub async fn run(
         next_gcs_esc_us: 0,
         next_esc_info_us: 0,
         next_gcs_outputs_us: 0,
+        override_spells: 0,
+        targets_bad: 0,
         bad_actuators: 0,
         foreign_actuators: 0,
         last_command: None,
@@ -520,10 +525,16 @@ impl Sitl {
         };
         let (out, ev) = ap.step(t, &state);
         let stale = ap.takeover().stale_periods;
+        if ev == Some(TakeoverEvent::Stale) {
+            self.override_spells += 1;
+        }
+        // Each stale spell and its end, rate-limited together (a jittery link flaps).
+        let n = self.override_spells;
+        let loud = n <= 3 || n.is_power_of_two();
         let text = match ev {
             Some(TakeoverEvent::Stale) => Some((
                 MavSeverity::MAV_SEVERITY_WARNING,
-                format!("override stale: mixer flies ({stale} periods)"),
+                format!("override stale: mixer flies ({n}, {stale} periods)"),
             )),
             Some(TakeoverEvent::Fresh) => {
                 Some((MavSeverity::MAV_SEVERITY_INFO, "override fresh".to_string()))
@@ -535,7 +546,7 @@ impl Sitl {
             None => None,
         };
         if let Some((sev, text)) = text {
-            if ev != Some(TakeoverEvent::Stale) || stale <= 3 || stale.is_power_of_two() {
+            if ev == Some(TakeoverEvent::Lapsed) || loud {
                 tracing::warn!("{text}");
                 self.gcs_status(sev, &text).await;
             }
@@ -647,11 +658,15 @@ impl Sitl {
                     tracing::info!("autopilot target {v:?}");
                     ap.set_target(v);
                 } else {
-                    self.param_bad += 1;
-                    tracing::warn!(
-                        "autopilot: position target refused: {:?}",
-                        p.coordinate_frame
-                    );
+                    self.targets_bad += 1;
+                    let n = self.targets_bad;
+                    if n <= 3 || n.is_power_of_two() {
+                        tracing::warn!(
+                            "autopilot: position target refused ({:?}, mask {:#x}; {n} so far)",
+                            p.coordinate_frame,
+                            p.type_mask.bits()
+                        );
+                    }
                 }
                 true
             }
@@ -979,6 +994,18 @@ impl Sitl {
                 self.wire
                     .named_int(g, t, "act_other", self.foreign_actuators)
                     .await;
+            }
+            if let Some(ap) = &self.autopilot {
+                // The take-over's trouble: commands ignored (no claim, not the claimant), stale
+                // spells, refused set-points.
+                let ignored = ap.takeover().ignored;
+                for (name, v) in [
+                    ("ovr_ignore", ignored),
+                    ("ovr_stale", self.override_spells),
+                    ("ap_target", self.targets_bad),
+                ] {
+                    self.wire.named_int(g, t, name, v).await;
+                }
             }
             if self.wire.signs() || self.wire.signing_counters().sig_setup > 0 {
                 for (name, v) in self.wire.signing_counters().named() {

@@ -83,6 +83,9 @@ def test_motor2_off_while_moving_is_detected_from_the_autopilots_outputs_claimed
     # The daemon judged the autopilot's outputs: it used SERVO_OUTPUT_RAW, none was bad.
     rig.gcs.wait_for(lambda: rig.gcs.ints.get((bm.DAEMON, "out_ok"), 0) > 100, 5, "out_ok")
     assert rig.gcs.ints.get((bm.DAEMON, "out_bad"), 0) == 0
+    # Its first command went out just before its claim: the SITL ignored that one alone.
+    rig.gcs.wait_for(lambda: (bm.SITL, "ovr_ignore") in rig.gcs.ints, 5, "ovr_ignore")
+    assert rig.gcs.ints[(bm.SITL, "ovr_ignore")] == 1
 
 
 def test_propeller_lost_while_moving_is_detected_claimed_and_landed(rig, tmp_path):
