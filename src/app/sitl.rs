@@ -71,8 +71,9 @@ pub struct SitlArgs {
     /// Fly as an autopilot (the scenario's `[autopilot]`): the vehicle's own quadrotor controller
     /// drives the motors, set-points from the ground station or the scenario, motor outputs in
     /// SERVO_OUTPUT_RAW; a companion takes the motors over under the take-over contract (README,
-    /// "Beside an autopilot"). Real time only.
-    #[arg(long, conflicts_with = "lockstep")]
+    /// "Beside an autopilot"). With --lockstep: real time until a companion holds the motors,
+    /// then lockstep on its answers (waiting up to the claim timeout of wall time for each).
+    #[arg(long)]
     pub autopilot: bool,
 }
 
@@ -262,6 +263,8 @@ struct Sitl {
     next_gcs_esc_us: u64,
     next_esc_info_us: u64,
     next_gcs_outputs_us: u64,
+    /// `--autopilot`: wall time the claimant was last heard (its claim or a command taken).
+    claimant_heard: Option<Instant>,
     /// `--autopilot`: stale spells of the companion's override; set-points refused.
     override_spells: u64,
     targets_bad: u64,
@@ -316,6 +319,7 @@ pub async fn run(
         next_gcs_esc_us: 0,
         next_esc_info_us: 0,
         next_gcs_outputs_us: 0,
+        claimant_heard: None,
         override_spells: 0,
         targets_bad: 0,
         bad_actuators: 0,
@@ -377,7 +381,8 @@ pub async fn run(
                 Err(e) => tracing::debug!("gcs recv: {e}"),
             },
             _ = tick.tick() => {
-                if !s.opts.lockstep || s.veh.signal_cut || s.veh.in_failsafe() {
+                let free = s.autopilot_free();
+                if !s.opts.lockstep || s.veh.signal_cut || s.veh.in_failsafe() || free {
                     s.release_commands();
                     s.check_failsafe().await;
                     let cmd = if s.veh.in_failsafe() {
@@ -388,7 +393,7 @@ pub async fn run(
                         s.held
                     };
                     s.advance(&cmd).await;
-                    if !s.opts.lockstep || s.veh.in_failsafe() {
+                    if !s.opts.lockstep || s.veh.in_failsafe() || free {
                         s.send_state().await;
                     }
                 }
@@ -515,6 +520,21 @@ impl Sitl {
         }
     }
 
+    /// `--autopilot`: whether the vehicle runs on its own clock this tick: always in real time;
+    /// in lockstep while nobody holds the motors, or when the claimant has left a state
+    /// unanswered for the claim timeout of wall time (then its override goes stale and lapses
+    /// in vehicle time, as in real time).
+    fn autopilot_free(&self) -> bool {
+        let Some(ap) = self.autopilot.as_ref() else {
+            return false;
+        };
+        if !self.opts.lockstep || ap.takeover().claimant().is_none() {
+            return true;
+        }
+        let limit = Duration::from_secs_f64(ap.takeover().config().claim_timeout_s);
+        self.claimant_heard.is_none_or(|at| at.elapsed() >= limit)
+    }
+
     /// `--autopilot`: the motors' command this period (the mixer, or the companion's override),
     /// reported as SERVO_OUTPUT_RAW before the period is flown.
     async fn autopilot_output(&mut self) -> [f64; 4] {
@@ -585,7 +605,19 @@ impl Sitl {
                 if cmd.clamped + cmd.nan > 0 {
                     self.bad_actuators += u64::from(cmd.clamped + cmd.nan);
                 }
-                if !ap.command(t, who, cmd.speeds) {
+                let taken = ap.command(t, who, cmd.speeds);
+                if taken {
+                    self.claimant_heard = Some(Instant::now());
+                }
+                if taken && self.opts.lockstep && self.awaiting == Some(cmd.time_usec) {
+                    // Lockstep with the claimant: its answer flies this period now.
+                    self.awaiting = None;
+                    let out = self.autopilot_output().await;
+                    self.advance(&out).await;
+                    self.send_state().await;
+                    return true;
+                }
+                if !taken {
                     let n = ap.takeover().ignored;
                     if n <= 3 || n.is_power_of_two() {
                         tracing::warn!(
@@ -600,10 +632,13 @@ impl Sitl {
             MavMessage::COMMAND_LONG(c) if addressed(c) && c.command == TAKEOVER_COMMAND => {
                 let (result, text) = if c.param1 == 1.0 {
                     match ap.claim(t, who) {
-                        ClaimAnswer::Accepted => (
-                            MavResult::MAV_RESULT_ACCEPTED,
-                            format!("motors claimed by {}/{}", who.0, who.1),
-                        ),
+                        ClaimAnswer::Accepted => {
+                            self.claimant_heard = Some(Instant::now());
+                            (
+                                MavResult::MAV_RESULT_ACCEPTED,
+                                format!("motors claimed by {}/{}", who.0, who.1),
+                            )
+                        }
                         ClaimAnswer::DeniedDisarmed => (
                             MavResult::MAV_RESULT_DENIED,
                             "claim refused: disarmed".to_string(),

@@ -102,6 +102,10 @@ impl Takeover {
         self.claimant
     }
 
+    pub fn config(&self) -> &TakeoverConfig {
+        &self.cfg
+    }
+
     pub fn claim(&mut self, now_us: u64, who: Claimant, armed: bool) -> ClaimAnswer {
         if !armed {
             return ClaimAnswer::DeniedDisarmed;

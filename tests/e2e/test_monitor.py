@@ -3,7 +3,10 @@ vehicle that flies itself (its own quadrotor controller, set-points from the sce
 ground station) and streams its motor outputs (SERVO_OUTPUT_RAW, PWM µs). The daemon watches
 those outputs, sends nothing until a failure, then claims the motors (COMMAND_LONG
 MAV_CMD_USER_1, param1 = 1, acknowledged) and flies the emergency (README, "Beside an
-autopilot"). Real time at speed 1 where the override's 15 ms timeout is the point."""
+autopilot"). The landings run with `--lockstep` on both: real time until the claim, then
+lockstep on the daemon's answers, so that a daemon starved of the CPU on a loaded machine does
+not let the autopilot's mixer (with a dead motor) fly stale periods; the stale override, its
+lapse and the daemon's re-claim are tested on purpose, in real time, below."""
 import math
 import os
 import signal
@@ -19,6 +22,7 @@ MONITOR = ["--set", 'supervisor.nominal="monitor"']
 # A 30 m leg north at the autopilot's 3 m/s, starting 1 s in: still cruising when the failure
 # comes at 2 m/s.
 LEG = ["--set", "autopilot.setpoints=[{ t_s = 1.0, position_m = [30.0, 0.0, -4.0] }]"]
+LOCKSTEP = ["--lockstep"]
 
 
 def start(rig, tmp_path, sitl=(), daemon=()):
@@ -70,7 +74,7 @@ def first_touchdown_speed(r):
 
 def test_motor2_off_while_moving_is_detected_from_the_autopilots_outputs_claimed_and_landed(
         rig, tmp_path):
-    tlog = start(rig, tmp_path, sitl=LEG)
+    tlog = start(rig, tmp_path, sitl=[*LEG, *LOCKSTEP], daemon=LOCKSTEP)
     r = fly_scenario.run(rig.gcs, motor=2, kind="off", after=1.0, at_speed=2.0, timeout=90)
     assert r["speed_at_failure_m_s"] >= 2.0, r
     # The fly role's bars (test_flight.py): within 0.2 m of the plan, under 0.5 m/s, ≤ 50 ms.
@@ -79,17 +83,18 @@ def test_motor2_off_while_moving_is_detected_from_the_autopilots_outputs_claimed
     assert 0.0 <= r["detection_latency_s"] <= 0.050, r
     text = detection_text(r)
     assert "motor 2" in text and "1+3" in text, text
-    assert_silent_until_the_failure_then_claimed(r, tlog)
     # The daemon judged the autopilot's outputs: it used SERVO_OUTPUT_RAW, none was bad.
     rig.gcs.wait_for(lambda: rig.gcs.ints.get((bm.DAEMON, "out_ok"), 0) > 100, 5, "out_ok")
     assert rig.gcs.ints.get((bm.DAEMON, "out_bad"), 0) == 0
     # Its first command went out just before its claim: the SITL ignored that one alone.
     rig.gcs.wait_for(lambda: (bm.SITL, "ovr_ignore") in rig.gcs.ints, 5, "ovr_ignore")
     assert rig.gcs.ints[(bm.SITL, "ovr_ignore")] == 1
+    rig.programs["daemon"].stop()  # its tlog complete (in lockstep it grows fast once landed)
+    assert_silent_until_the_failure_then_claimed(r, tlog)
 
 
 def test_propeller_lost_while_moving_is_detected_claimed_and_landed(rig, tmp_path):
-    tlog = start(rig, tmp_path, sitl=LEG)
+    tlog = start(rig, tmp_path, sitl=[*LEG, *LOCKSTEP], daemon=LOCKSTEP)
     r = fly_scenario.run(rig.gcs, motor=3, kind="prop", after=1.0, at_speed=2.0, timeout=90)
     assert r["speed_at_failure_m_s"] >= 2.0, r
     assert_landed(r)
@@ -97,19 +102,23 @@ def test_propeller_lost_while_moving_is_detected_claimed_and_landed(rig, tmp_pat
     assert 0.0 <= r["detection_latency_s"] <= 0.150, r
     text = detection_text(r)
     assert "motor 3" in text and "2+4" in text, text
-    assert_silent_until_the_failure_then_claimed(r, tlog)
-    # On the ground, the daemon gone: its last command goes stale after 15 ms (the mixer's
-    # outputs again), the claim lapses after 0.5 s, and the landed autopilot disarms.
+    # On the ground, the daemon gone: the SITL waits 0.5 s of wall time for its answer, then
+    # runs on its own clock; the last command goes stale after 15 ms (the mixer's outputs
+    # again), the claim lapses after 0.5 s, and the landed autopilot disarms.
     gcs = rig.gcs
+    gcs.wait_for(lambda: (bm.SITL, "ovr_stale") in gcs.ints, 5, "the SITL's ovr_stale")
+    spells = gcs.ints[(bm.SITL, "ovr_stale")]
     texts0 = len(gcs.texts)
     rig.programs["daemon"].stop()
-    gcs.wait_text("override stale: mixer flies", 5, comp=bm.SITL, since=texts0)
     gcs.wait_text("override released: mixer flies", 5, comp=bm.SITL, since=texts0)
+    # One more stale spell (its text is rate-limited with the others; the counter is not).
+    gcs.wait_for(lambda: gcs.ints[(bm.SITL, "ovr_stale")] == spells + 1, 5, "ovr_stale + 1")
     n = len(gcs.modes)
     gcs.wait_for(lambda: [m for m in gcs.modes[n:] if m[1] == bm.SITL], 5, "a SITL HEARTBEAT")
     hb = gcs.heartbeats[bm.SITL]
     assert hb.autopilot == bm.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert not hb.base_mode & bm.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "disarmed once released"
+    assert_silent_until_the_failure_then_claimed(r, tlog)
 
 
 def test_a_lapsed_override_is_noticed_from_the_outputs_and_claimed_again(rig, tmp_path):
