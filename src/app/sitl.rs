@@ -2,10 +2,12 @@
 //! vehicle's logic is `sim::vehicle`; this file owns the sockets and the clocks.
 use super::wire::{shutdown_signal, Wire};
 use crate::config::params::{self, Apply, Kind, Param};
+use crate::flight::takeover::{ClaimAnswer, TakeoverEvent};
 use crate::link::channels::Channels;
 use crate::link::convert::{
-    attitude_from_state, esc_failure_flags, esc_info_message, esc_status_message,
-    highres_imu_message, local_position_ned_from_state, odometry_from_state, speeds_from_actuators,
+    attitude_from_state, attitude_quaternion_from_state, esc_failure_flags, esc_info_message,
+    esc_status_message, highres_imu_message, local_position_ned_from_state, odometry_from_state,
+    servo_output_raw_from_speeds, speeds_from_actuators, TAKEOVER_COMMAND,
 };
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, COMMAND_ACK_DATA,
@@ -16,6 +18,7 @@ use crate::link::gcs::{param_name, param_value};
 use crate::link::{
     DecodeCounters, Endpoint, LinkName, MavHeader, MavMessage, SigningKey, UdpLink, RECV_BUFFER_LEN,
 };
+use crate::sim::autopilot::Autopilot;
 use crate::sim::delay::DelayLine;
 use crate::sim::vehicle::{Injection, SimVehicle, SitlScenario, VehicleEvent, VehicleEvents};
 use anyhow::Context;
@@ -69,6 +72,13 @@ pub struct SitlArgs {
     /// scenario's `signing.allow_unsigned_links` names ("vehicle": the controller's link).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Fly as an autopilot (the scenario's `[autopilot]`): the vehicle's own quadrotor controller
+    /// drives the motors, set-points from the ground station or the scenario, motor outputs in
+    /// SERVO_OUTPUT_RAW; a companion takes the motors over under the take-over contract (README,
+    /// "Beside an autopilot"). With --lockstep: real time until a companion holds the motors,
+    /// then lockstep on its answers (waiting up to the claim timeout of wall time for each).
+    #[arg(long)]
+    pub autopilot: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -84,6 +94,8 @@ pub struct SitlOptions {
     pub signing_key: Option<SigningKey>,
     /// Send ESC telemetry (ESC_STATUS, ESC_INFO); the plant's `esc.enabled = false` overrides.
     pub esc_telemetry: bool,
+    /// Fly as an autopilot (`sim::autopilot`, the scenario's `[autopilot]`).
+    pub autopilot: bool,
 }
 
 /// One control period of the vehicle, for the demo's report.
@@ -136,7 +148,13 @@ pub fn main(a: SitlArgs) -> anyhow::Result<()> {
         record: false,
         signing_key,
         esc_telemetry: !a.no_esc,
+        autopilot: a.autopilot,
     };
+    if opts.autopilot && (scn.autopilot.is_none() || scn.vehicle.pwm.is_none()) {
+        anyhow::bail!(
+            "--autopilot needs the scenario's [autopilot] table and the vehicle's [pwm] map"
+        );
+    }
     let rt = super::runtime()?;
     rt.block_on(async move {
         let link = UdpLink::open(&link)
@@ -254,6 +272,12 @@ struct Sitl {
     next_gcs_state_us: u64,
     next_gcs_esc_us: u64,
     next_esc_info_us: u64,
+    next_gcs_outputs_us: u64,
+    /// `--autopilot`: wall time the claimant was last heard (its claim or a command taken).
+    claimant_heard: Option<Instant>,
+    /// `--autopilot`: stale spells of the companion's override; set-points refused.
+    override_spells: u64,
+    targets_bad: u64,
     bad_actuators: u64,
     /// Actuator frames from an address other than the controller's (udpout target).
     foreign_actuators: u64,
@@ -261,6 +285,8 @@ struct Sitl {
     /// armed from then on), and the wall time of its arrival (lockstep waits on the wall).
     last_command: Option<(u64, Instant)>,
     report: SitlReport,
+    /// `--autopilot`: the vehicle's own controller and the take-over contract.
+    autopilot: Option<Autopilot>,
 }
 
 pub async fn run(
@@ -274,6 +300,15 @@ pub async fn run(
     let wire = Wire::new(1, 1, opts.tlog.as_deref(), signing).context("creating the tlog")?;
     let veh = SimVehicle::new(&scn);
     let period = Duration::from_micros(veh.period_us());
+    let autopilot = match (&scn.autopilot, opts.autopilot) {
+        (Some(a), true) => Some(Autopilot::new(
+            a,
+            &scn.vehicle,
+            veh.period_us() as f64 * 1e-6,
+        )),
+        (None, true) => anyhow::bail!("--autopilot: the scenario has no [autopilot] table"),
+        _ => None,
+    };
     let mut s = Sitl {
         params: SitlParams::of(&scn),
         param_bad: 0,
@@ -293,13 +328,25 @@ pub async fn run(
         next_gcs_state_us: 0,
         next_gcs_esc_us: 0,
         next_esc_info_us: 0,
+        next_gcs_outputs_us: 0,
+        claimant_heard: None,
+        override_spells: 0,
+        targets_bad: 0,
         bad_actuators: 0,
         foreign_actuators: 0,
         last_command: None,
         report: SitlReport::default(),
+        autopilot,
     };
     let mut tick = interval(period.div_f64(s.opts.speed));
-    tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    // As an autopilot, a late tick is not made up in a burst: a burst would advance vehicle time
+    // by several periods before the companion could answer, and its override would look stale
+    // through the simulator's own lateness, not the companion's.
+    tick.set_missed_tick_behavior(if s.autopilot.is_some() {
+        MissedTickBehavior::Delay
+    } else {
+        MissedTickBehavior::Burst
+    });
     let mut heartbeat = interval(Duration::from_secs(1));
     let mut resend = interval(Duration::from_millis(50));
     resend.set_missed_tick_behavior(MissedTickBehavior::Delay);
@@ -344,12 +391,19 @@ pub async fn run(
                 Err(e) => tracing::debug!("gcs recv: {e}"),
             },
             _ = tick.tick() => {
-                if !s.opts.lockstep || s.veh.signal_cut || s.veh.in_failsafe() {
+                let free = s.autopilot_free();
+                if !s.opts.lockstep || s.veh.signal_cut || s.veh.in_failsafe() || free {
                     s.release_commands();
                     s.check_failsafe().await;
-                    let cmd = if s.veh.in_failsafe() { s.veh.failsafe_command() } else { s.held };
+                    let cmd = if s.veh.in_failsafe() {
+                        s.veh.failsafe_command()
+                    } else if s.autopilot.is_some() {
+                        s.autopilot_output().await
+                    } else {
+                        s.held
+                    };
                     s.advance(&cmd).await;
-                    if !s.opts.lockstep || s.veh.in_failsafe() {
+                    if !s.opts.lockstep || s.veh.in_failsafe() || free {
                         s.send_state().await;
                     }
                 }
@@ -395,7 +449,10 @@ impl Sitl {
             .is_some_and(|d| self.veh.time_us() as f64 >= d * 1e6)
     }
 
-    async fn on_message(&mut self, _h: &MavHeader, m: &MavMessage, from_gcs: bool) {
+    async fn on_message(&mut self, h: &MavHeader, m: &MavMessage, from_gcs: bool) {
+        if self.autopilot.is_some() && self.on_autopilot_message(h, m, from_gcs).await {
+            return;
+        }
         match m {
             MavMessage::HIL_ACTUATOR_CONTROLS(a) if !from_gcs => {
                 let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
@@ -471,6 +528,196 @@ impl Sitl {
                 self.param_set(p).await
             }
             _ => {}
+        }
+    }
+
+    /// `--autopilot`: whether the vehicle runs on its own clock this tick: always in real time;
+    /// in lockstep while nobody holds the motors, or when the claimant has left a state
+    /// unanswered for the claim timeout of wall time (then its override goes stale and lapses
+    /// in vehicle time, as in real time).
+    fn autopilot_free(&self) -> bool {
+        let Some(ap) = self.autopilot.as_ref() else {
+            return false;
+        };
+        if !self.opts.lockstep || ap.takeover().claimant().is_none() {
+            return true;
+        }
+        let limit = Duration::from_secs_f64(ap.takeover().config().claim_timeout_s);
+        self.claimant_heard.is_none_or(|at| at.elapsed() >= limit)
+    }
+
+    /// `--autopilot`: the motors' command this period (the mixer, or the companion's override),
+    /// reported as SERVO_OUTPUT_RAW before the period is flown.
+    async fn autopilot_output(&mut self) -> [f64; 4] {
+        let t = self.veh.time_us();
+        let state = *self.veh.measured();
+        let Some(ap) = self.autopilot.as_mut() else {
+            return self.held;
+        };
+        let (out, ev) = ap.step(t, &state);
+        let stale = ap.takeover().stale_periods;
+        if ev == Some(TakeoverEvent::Stale) {
+            self.override_spells += 1;
+        }
+        // Each stale spell and its end, rate-limited together (a jittery link flaps).
+        let n = self.override_spells;
+        let loud = n <= 3 || n.is_power_of_two();
+        let text = match ev {
+            Some(TakeoverEvent::Stale) => Some((
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!("override stale: mixer flies ({n}, {stale} periods)"),
+            )),
+            Some(TakeoverEvent::Fresh) => {
+                Some((MavSeverity::MAV_SEVERITY_INFO, "override fresh".to_string()))
+            }
+            Some(TakeoverEvent::Lapsed) => Some((
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "override released: mixer flies".to_string(),
+            )),
+            None => None,
+        };
+        if let Some((sev, text)) = text {
+            if ev == Some(TakeoverEvent::Lapsed) || loud {
+                tracing::warn!("{text}");
+                self.gcs_status(sev, &text).await;
+            }
+        }
+        if let Some(map) = self.scn.vehicle.pwm {
+            let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
+            let wire = Channels::new(&self.scn.vehicle).to_wire(&out);
+            let m = MavMessage::SERVO_OUTPUT_RAW(servo_output_raw_from_speeds(
+                t, &wire, &map, omega_max,
+            ));
+            self.emit(false, m.clone()).await;
+            if t >= self.next_gcs_outputs_us {
+                self.next_gcs_outputs_us = t + (1e6 / self.scn.telemetry.gcs_state_hz) as u64;
+                self.emit(true, m).await;
+            }
+        }
+        out
+    }
+
+    /// `--autopilot`: the take-over contract's messages and the set-points. Whether `m` was
+    /// handled here.
+    async fn on_autopilot_message(
+        &mut self,
+        h: &MavHeader,
+        m: &MavMessage,
+        from_gcs: bool,
+    ) -> bool {
+        let t = self.veh.time_us();
+        let who = (h.system_id as u8, h.component_id);
+        let Some(ap) = self.autopilot.as_mut() else {
+            return false;
+        };
+        match m {
+            MavMessage::HIL_ACTUATOR_CONTROLS(a) if !from_gcs => {
+                let omega_max = self.scn.vehicle.max_rotor_speed_rad_s;
+                let cmd = speeds_from_actuators(a, omega_max);
+                if cmd.clamped + cmd.nan > 0 {
+                    self.bad_actuators += u64::from(cmd.clamped + cmd.nan);
+                }
+                let taken = ap.command(t, who, cmd.speeds);
+                if taken {
+                    self.claimant_heard = Some(Instant::now());
+                }
+                if taken && self.opts.lockstep && self.awaiting == Some(cmd.time_usec) {
+                    // Lockstep with the claimant: its answer flies this period now.
+                    self.awaiting = None;
+                    let out = self.autopilot_output().await;
+                    self.advance(&out).await;
+                    self.send_state().await;
+                    return true;
+                }
+                if !taken {
+                    let n = ap.takeover().ignored;
+                    if n <= 3 || n.is_power_of_two() {
+                        tracing::warn!(
+                            "actuators from {}/{} ignored: no claim ({n} so far)",
+                            who.0,
+                            who.1
+                        );
+                    }
+                }
+                true
+            }
+            MavMessage::COMMAND_LONG(c) if addressed(c) && c.command == TAKEOVER_COMMAND => {
+                let (result, text) = if c.param1 == 1.0 {
+                    match ap.claim(t, who) {
+                        ClaimAnswer::Accepted => {
+                            self.claimant_heard = Some(Instant::now());
+                            (
+                                MavResult::MAV_RESULT_ACCEPTED,
+                                format!("motors claimed by {}/{}", who.0, who.1),
+                            )
+                        }
+                        ClaimAnswer::DeniedDisarmed => (
+                            MavResult::MAV_RESULT_DENIED,
+                            "claim refused: disarmed".to_string(),
+                        ),
+                        ClaimAnswer::DeniedTaken => (
+                            MavResult::MAV_RESULT_DENIED,
+                            "claim refused: motors held".to_string(),
+                        ),
+                    }
+                } else if c.param1 == 0.0 {
+                    ap.release(who);
+                    (
+                        MavResult::MAV_RESULT_ACCEPTED,
+                        "motors released".to_string(),
+                    )
+                } else {
+                    (
+                        MavResult::MAV_RESULT_DENIED,
+                        "claim: bad param1".to_string(),
+                    )
+                };
+                tracing::info!("{text}");
+                let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                    command: c.command,
+                    result,
+                    progress: 0,
+                    result_param2: 0,
+                    target_system: who.0,
+                    target_component: who.1,
+                });
+                if from_gcs {
+                    if let Some(g) = self.gcs.as_ref() {
+                        self.wire.send(g, &ack).await;
+                    }
+                } else {
+                    self.wire.send(&self.link, &ack).await;
+                }
+                self.gcs_status(MavSeverity::MAV_SEVERITY_NOTICE, &text)
+                    .await;
+                true
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p)
+                if ours(p.target_system, p.target_component) =>
+            {
+                let v = nalgebra::Vector3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+                let position_ignored = p.type_mask.bits() & 0b111 != 0;
+                if p.coordinate_frame == crate::link::dialect::MavFrame::MAV_FRAME_LOCAL_NED
+                    && !position_ignored
+                    && v.iter().all(|x| x.is_finite() && x.abs() < 1e4)
+                    && v.z <= 0.0
+                {
+                    tracing::info!("autopilot target {v:?}");
+                    ap.set_target(v);
+                } else {
+                    self.targets_bad += 1;
+                    let n = self.targets_bad;
+                    if n <= 3 || n.is_power_of_two() {
+                        tracing::warn!(
+                            "autopilot: position target refused ({:?}, mask {:#x}; {n} so far)",
+                            p.coordinate_frame,
+                            p.type_mask.bits()
+                        );
+                    }
+                }
+                true
+            }
+            _ => false,
         }
     }
 
@@ -575,6 +822,9 @@ impl Sitl {
                     east,
                 } => {
                     self.report.touchdown = Some(e);
+                    if let Some(ap) = self.autopilot.as_mut() {
+                        ap.touchdown(); // its land detector (not while a companion holds it)
+                    }
                     self.gcs_status(
                         MavSeverity::MAV_SEVERITY_INFO,
                         &format!("touchdown {vertical_speed:.2} m/s"),
@@ -760,11 +1010,22 @@ impl Sitl {
         let armed = self.veh.plant().rotor_speeds().iter().any(|w| *w > 0.0);
         let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
         mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, armed);
-        mode.set(MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED, true);
+        mode.set(
+            MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED,
+            self.autopilot.is_none(),
+        );
+        if let Some(ap) = &self.autopilot {
+            mode.set(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, ap.armed());
+        }
         let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             custom_mode: 0,
             mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            // As ArduPilot announces itself; the plain SITL is a generic HIL vehicle.
+            autopilot: if self.autopilot.is_some() {
+                MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+            } else {
+                MavAutopilot::MAV_AUTOPILOT_GENERIC
+            },
             base_mode: mode,
             system_status: if armed {
                 MavState::MAV_STATE_ACTIVE
@@ -786,6 +1047,18 @@ impl Sitl {
                 self.wire
                     .named_int(g, t, "act_other", self.foreign_actuators)
                     .await;
+            }
+            if let Some(ap) = &self.autopilot {
+                // The take-over's trouble: commands ignored (no claim, not the claimant), stale
+                // spells, refused set-points.
+                let ignored = ap.takeover().ignored;
+                for (name, v) in [
+                    ("ovr_ignore", ignored),
+                    ("ovr_stale", self.override_spells),
+                    ("ap_target", self.targets_bad),
+                ] {
+                    self.wire.named_int(g, t, name, v).await;
+                }
             }
             if self.wire.signs() || self.wire.signing_counters().sig_setup > 0 {
                 for (name, v) in self.wire.signing_counters().named() {
@@ -824,6 +1097,19 @@ impl Sitl {
         );
         self.emit(false, MavMessage::ODOMETRY(odometry_from_state(t, &s)))
             .await;
+        if self.autopilot.is_some() {
+            // What PX4 and ArduPilot stream to a companion besides (or instead of) ODOMETRY.
+            self.emit(
+                false,
+                MavMessage::ATTITUDE_QUATERNION(attitude_quaternion_from_state(t, &s)),
+            )
+            .await;
+            self.emit(
+                false,
+                MavMessage::LOCAL_POSITION_NED(local_position_ned_from_state(t, &s)),
+            )
+            .await;
+        }
         let tel = self.scn.telemetry;
         let esc_on = self.opts.esc_telemetry
             && self
