@@ -20,8 +20,8 @@ use crate::link::channels::Channels;
 use crate::link::convert::{
     actuator_output_status, actuators_from_speeds, esc_info_from_message, esc_status_from_message,
     esc_status_from_telemetry_1_to_4, imu_from_highres, position_target,
-    state_from_attitude_and_position,
-    state_from_euler_and_position, state_from_odometry, EscStatus, Rejected,
+    state_from_attitude_and_position, state_from_euler_and_position, state_from_odometry,
+    EscStatus, Rejected,
 };
 use crate::link::dialect::{
     MavAutopilot, MavCmd, MavFrame, MavModeFlag, MavParamType, MavResult, MavSeverity, MavState,
