@@ -77,10 +77,8 @@ fn realistic_flight(c: &mut Criterion) {
     inp.gust_m_s = 0.5;
     inp.mismatch = Default::default();
     let r = fly(&spec, &inp);
-    eprintln!(
-        "realistic flight: {:?} after {:.2} s",
-        r.outcome, r.flight_s
-    );
+    // The whole result (shortest round-trip floats): a speed-up must leave it bit-identical.
+    eprintln!("realistic flight: {r:?}");
     c.bench_function("realistic emergency flight 60 s", |b| {
         b.iter(|| std::hint::black_box(fly(&spec, std::hint::black_box(&inp))))
     });

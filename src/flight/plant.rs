@@ -67,6 +67,7 @@ pub struct LagStep {
 }
 
 impl LagStep {
+    #[inline]
     pub fn advance(&self, omega: f64, target: f64, omega_max: f64) -> f64 {
         let a = if target > omega { self.rise } else { self.fall };
         let lagged = target + (omega - target) * a;
@@ -303,6 +304,15 @@ impl Plant {
             u,
             tau,
         );
+        // The weighted sum k1 + 2·(k2 + k3) + k4, folded as each stage is known (the same
+        // operations in the same order as writing it at the end, so bit-identical; it keeps
+        // fewer stages alive, and fewer registers spilled).
+        let m = Deriv {
+            dp: k1.dp + (k2.dp + k3.dp) * 2.0,
+            dv: k1.dv + (k2.dv + k3.dv) * 2.0,
+            dq: k1.dq + (k2.dq + k3.dq) * 2.0,
+            dw: k1.dw + (k2.dw + k3.dw) * 2.0,
+        };
         let k4 = self.deriv(
             &(v0 + k3.dv * dt),
             &(q0 + k3.dq * dt),
@@ -312,10 +322,10 @@ impl Plant {
         );
         let c = dt / 6.0;
         let s = &mut self.state;
-        s.position = p0 + (k1.dp + (k2.dp + k3.dp) * 2.0 + k4.dp) * c;
-        s.velocity = v0 + (k1.dv + (k2.dv + k3.dv) * 2.0 + k4.dv) * c;
-        s.body_rates = w0 + (k1.dw + (k2.dw + k3.dw) * 2.0 + k4.dw) * c;
-        let q = q0 + (k1.dq + (k2.dq + k3.dq) * 2.0 + k4.dq) * c;
+        s.position = p0 + (m.dp + k4.dp) * c;
+        s.velocity = v0 + (m.dv + k4.dv) * c;
+        s.body_rates = w0 + (m.dw + k4.dw) * c;
+        let q = q0 + (m.dq + k4.dq) * c;
         s.attitude = UnitQuaternion::new_normalize(q);
     }
 

@@ -610,6 +610,14 @@ impl Supervisor {
         checked(ev)
     }
 
+    /// False once `on_imu` can have no effect for the rest of the flight: it judges nominal
+    /// flight only (in the flying role), and nominal flight, once left, never resumes. A simulator
+    /// may then stop making IMU samples (keep this in step with `on_imu`'s condition).
+    pub fn listens_to_imu(&self) -> bool {
+        matches!(self.phase, Phase::Waiting | Phase::Nominal)
+            && self.cfg.nominal == NominalRole::Fly
+    }
+
     /// ESC_INFO arrived.
     pub fn on_esc_flags(&mut self, f: &EscFlags) -> Events {
         let mut ev = Events::default();

@@ -3,6 +3,7 @@
 //! Deterministic: the result depends only on the spec and the run's inputs.
 use super::sample::RunInputs;
 use super::spec::{FailKind, Spec};
+use crate::app::daemon_config::DaemonConfig;
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::state::State;
 use crate::flight::supervisor::{Event, Mode, Supervisor, Termination};
@@ -13,6 +14,7 @@ use crate::sim::rng::Rng;
 use crate::sim::wind::{Wind, WindModel};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -99,11 +101,25 @@ fn esc_model(spec: &Spec) -> EscModel {
         .unwrap_or_else(|| EscModel::exact(f64::from(spec.rates.control_hz)))
 }
 
+thread_local! {
+    /// The last fresh supervisor built on this thread, and the configuration it was built from.
+    /// Building one solves the recovery's LQR gains (3 % of a realistic flight), and a campaign
+    /// builds the same one for every run; a clone of a fresh one is that fresh one.
+    static FRESH: RefCell<Option<(DaemonConfig, Supervisor)>> = const { RefCell::new(None) };
+}
+
 /// The supervisor of a run: the daemon's, its delay compensation set from the nominal latency.
 pub fn supervisor(spec: &Spec) -> Supervisor {
     let mut c = spec.controller.clone();
     c.supervisor.delay_compensation_ms = spec.nominal_latency_s() * 1000.0;
-    c.supervisor()
+    FRESH.with_borrow_mut(|fresh| match fresh {
+        Some((built_from, s)) if *built_from == c => s.clone(),
+        _ => {
+            let s = c.supervisor();
+            *fresh = Some((c, s.clone()));
+            s
+        }
+    })
 }
 
 /// Sub-seeds of the noise seed, one per random process.
@@ -149,6 +165,10 @@ pub fn fly_traced(
     let dt_control = spec.rates.control_period_s();
     let ratio = spec.rates.ratio();
     let period_us = 1_000_000 / u64::from(spec.rates.control_hz);
+    // The plant steps' start times within a control period (µs), and the period's end.
+    let offsets_us: Vec<u64> = (0..=ratio)
+        .map(|j| (j as f64 * dt_plant * 1e6).round() as u64)
+        .collect();
     let mut estimator = spec.plant.estimate.map(|m| {
         let mut m = m;
         m.latency_s = inp.latency_s;
@@ -288,11 +308,17 @@ pub fn fly_traced(
         if terminated && !plant.on_ground() {
             break;
         }
-        for j in 0..ratio {
+        // The IMU feeds the nominal flight's motion cue only: once the supervisor will never
+        // listen again, its samples are no longer made (its noise is a stream of its own, so
+        // nothing else changes; a fifth of a realistic flight's cost).
+        if imu.is_some() && !sup.listens_to_imu() {
+            imu = None;
+        }
+        for (j, (&at_us, &next_us)) in offsets_us.iter().zip(&offsets_us[1..]).enumerate() {
             // The failure strikes at its own instant, on the plant's step (not the control
             // period's: that would put it up to one period later than `fail_us`, which the
             // detection latency is measured from).
-            let step_us = t_us + (j as f64 * dt_plant * 1e6).round() as u64;
+            let step_us = t_us + at_us;
             if let (Some(m), None, true) = (failed, fail_state, step_us >= fail_us) {
                 let i = m.index();
                 match inp.kind {
@@ -309,14 +335,13 @@ pub fn fly_traced(
                 let t = t_us as f64 * 1e-6 + j as f64 * dt_plant;
                 plant.set_wind(w.at(t));
             }
-            let before = *plant.state();
+            let before = imu.is_some().then(|| *plant.state());
             plant.step(&cmd.speeds, dt_plant);
             if let Some(e) = estimator.as_mut() {
                 e.record(plant.state());
             }
-            if let Some(m) = imu.as_mut() {
-                let t = t_us + ((j + 1) as f64 * dt_plant * 1e6).round() as u64;
-                m.record(t, &before, plant.state(), dt_plant);
+            if let (Some(m), Some(before)) = (imu.as_mut(), before) {
+                m.record(t_us + next_us, &before, plant.state(), dt_plant);
             }
         }
         t_us += period_us;
