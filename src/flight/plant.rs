@@ -227,6 +227,26 @@ impl Plant {
 
     /// Advance by `dt` with rotor speed commands (rad/s) held.
     pub fn step(&mut self, command: &[f64; 4], dt: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX, checked just above.
+            unsafe { self.step_avx(command, dt) };
+            return;
+        }
+        self.step_any(command, dt);
+    }
+
+    /// `step` compiled with AVX's three-operand instructions: the same IEEE operations in the
+    /// same order (no FMA: Rust never contracts), so bit-identical, without the register copies
+    /// that two-operand SSE needs (a third of the plant's instructions).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    fn step_avx(&mut self, command: &[f64; 4], dt: f64) {
+        self.step_any(command, dt);
+    }
+
+    #[inline(always)]
+    fn step_any(&mut self, command: &[f64; 4], dt: f64) {
         let wmax = self.vehicle.max_rotor_speed_rad_s;
         let mut thrusting = [false; 4];
         let lag = self.dynamics.map(|d| match self.lag {
@@ -278,6 +298,7 @@ impl Plant {
         }
     }
 
+    #[inline(always)]
     fn integrate(&mut self, u: f64, tau: &Vector3<f64>, dt: f64) {
         let s = &self.state;
         let (p0, v0, q0, w0) = (
@@ -368,6 +389,7 @@ impl Plant {
     }
 
     /// Flat ground at z = 0: no penetration; a vehicle whose thrust cannot lift it rests level.
+    #[inline(always)]
     fn contact(&mut self, u: f64) {
         let s = &mut self.state;
         if s.position.z < 0.0 {
@@ -500,6 +522,48 @@ mod tests {
         let n = v.esc.no_load_current_a;
         let i = p.motor_current_a(2);
         assert!((i - (n + k * (v.expected_current_a(w) - n))).abs() < 1e-12);
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx_step_is_the_portable_step_to_the_bit() {
+        if !std::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let mut start = State::at_rest(Vector3::new(0.0, 0.0, -20.0));
+        start.attitude = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
+        start.body_rates = Vector3::new(0.5, -1.0, 7.0);
+        let mut a = Plant::new(pelican(), start, true);
+        a.set_motor_dynamics(Some(lag()));
+        a.set_rotor_speeds([450.0; 4]);
+        a.set_wind(Vector3::new(2.0, -1.0, 0.3));
+        a.set_health(1, MotorHealth::Off);
+        a.set_thrust_fraction(2, 0.6);
+        let mut b = a.clone();
+        for k in 0..5000 {
+            let c = [600.0, 0.0, 300.0 + (k % 7) as f64 * 40.0, 520.0];
+            // SAFETY: AVX checked above.
+            unsafe { a.step_avx(&c, 1e-3) };
+            b.step_any(&c, 1e-3);
+        }
+        let bits = |p: &Plant| {
+            let s = p.state();
+            let q = s.attitude.quaternion().coords;
+            [
+                s.position.as_slice(),
+                s.velocity.as_slice(),
+                q.as_slice(),
+                s.body_rates.as_slice(),
+                p.rotor_speeds().as_slice(),
+            ]
+            .concat()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        // It flew: a tumble, not a state at rest compared with itself.
+        assert!(b.state().body_rates.norm() > 1.0, "{:?}", b.state());
     }
 
     #[test]
