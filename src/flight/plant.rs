@@ -67,6 +67,7 @@ pub struct LagStep {
 }
 
 impl LagStep {
+    #[inline]
     pub fn advance(&self, omega: f64, target: f64, omega_max: f64) -> f64 {
         let a = if target > omega { self.rise } else { self.fall };
         let lagged = target + (omega - target) * a;
@@ -226,6 +227,26 @@ impl Plant {
 
     /// Advance by `dt` with rotor speed commands (rad/s) held.
     pub fn step(&mut self, command: &[f64; 4], dt: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX, checked just above.
+            unsafe { self.step_avx(command, dt) };
+            return;
+        }
+        self.step_any(command, dt);
+    }
+
+    /// `step` compiled with AVX's three-operand instructions: the same IEEE operations in the
+    /// same order (no FMA: Rust never contracts), so bit-identical, without the register copies
+    /// that two-operand SSE needs (a third of the plant's instructions).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    fn step_avx(&mut self, command: &[f64; 4], dt: f64) {
+        self.step_any(command, dt);
+    }
+
+    #[inline(always)]
+    fn step_any(&mut self, command: &[f64; 4], dt: f64) {
         let wmax = self.vehicle.max_rotor_speed_rad_s;
         let mut thrusting = [false; 4];
         let lag = self.dynamics.map(|d| match self.lag {
@@ -277,6 +298,7 @@ impl Plant {
         }
     }
 
+    #[inline(always)]
     fn integrate(&mut self, u: f64, tau: &Vector3<f64>, dt: f64) {
         let s = &self.state;
         let (p0, v0, q0, w0) = (
@@ -303,6 +325,15 @@ impl Plant {
             u,
             tau,
         );
+        // The weighted sum k1 + 2·(k2 + k3) + k4, folded as each stage is known (the same
+        // operations in the same order as writing it at the end, so bit-identical; it keeps
+        // fewer stages alive, and fewer registers spilled).
+        let m = Deriv {
+            dp: k1.dp + (k2.dp + k3.dp) * 2.0,
+            dv: k1.dv + (k2.dv + k3.dv) * 2.0,
+            dq: k1.dq + (k2.dq + k3.dq) * 2.0,
+            dw: k1.dw + (k2.dw + k3.dw) * 2.0,
+        };
         let k4 = self.deriv(
             &(v0 + k3.dv * dt),
             &(q0 + k3.dq * dt),
@@ -312,10 +343,10 @@ impl Plant {
         );
         let c = dt / 6.0;
         let s = &mut self.state;
-        s.position = p0 + (k1.dp + (k2.dp + k3.dp) * 2.0 + k4.dp) * c;
-        s.velocity = v0 + (k1.dv + (k2.dv + k3.dv) * 2.0 + k4.dv) * c;
-        s.body_rates = w0 + (k1.dw + (k2.dw + k3.dw) * 2.0 + k4.dw) * c;
-        let q = q0 + (k1.dq + (k2.dq + k3.dq) * 2.0 + k4.dq) * c;
+        s.position = p0 + (m.dp + k4.dp) * c;
+        s.velocity = v0 + (m.dv + k4.dv) * c;
+        s.body_rates = w0 + (m.dw + k4.dw) * c;
+        let q = q0 + (m.dq + k4.dq) * c;
         s.attitude = UnitQuaternion::new_normalize(q);
     }
 
@@ -358,6 +389,7 @@ impl Plant {
     }
 
     /// Flat ground at z = 0: no penetration; a vehicle whose thrust cannot lift it rests level.
+    #[inline(always)]
     fn contact(&mut self, u: f64) {
         let s = &mut self.state;
         if s.position.z < 0.0 {
@@ -490,6 +522,48 @@ mod tests {
         let n = v.esc.no_load_current_a;
         let i = p.motor_current_a(2);
         assert!((i - (n + k * (v.expected_current_a(w) - n))).abs() < 1e-12);
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx_step_is_the_portable_step_to_the_bit() {
+        if !std::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let mut start = State::at_rest(Vector3::new(0.0, 0.0, -20.0));
+        start.attitude = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
+        start.body_rates = Vector3::new(0.5, -1.0, 7.0);
+        let mut a = Plant::new(pelican(), start, true);
+        a.set_motor_dynamics(Some(lag()));
+        a.set_rotor_speeds([450.0; 4]);
+        a.set_wind(Vector3::new(2.0, -1.0, 0.3));
+        a.set_health(1, MotorHealth::Off);
+        a.set_thrust_fraction(2, 0.6);
+        let mut b = a.clone();
+        for k in 0..5000 {
+            let c = [600.0, 0.0, 300.0 + (k % 7) as f64 * 40.0, 520.0];
+            // SAFETY: AVX checked above.
+            unsafe { a.step_avx(&c, 1e-3) };
+            b.step_any(&c, 1e-3);
+        }
+        let bits = |p: &Plant| {
+            let s = p.state();
+            let q = s.attitude.quaternion().coords;
+            [
+                s.position.as_slice(),
+                s.velocity.as_slice(),
+                q.as_slice(),
+                s.body_rates.as_slice(),
+                p.rotor_speeds().as_slice(),
+            ]
+            .concat()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        // It flew: a tumble, not a state at rest compared with itself.
+        assert!(b.state().body_rates.norm() > 1.0, "{:?}", b.state());
     }
 
     #[test]
