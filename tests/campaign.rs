@@ -204,6 +204,14 @@ fn a_smoke_campaign_has_a_consistent_summary() {
         "{s:?}"
     );
     assert_eq!(s.flying, 0, "every run of campaign.toml has a failure");
+    // Every terminated run has its cause, and the causes add up.
+    assert_eq!(
+        s.terminations.iter().map(|(_, n)| n).sum::<usize>(),
+        s.terminated,
+        "{:?}",
+        s.terminations
+    );
+    assert!(s.terminations.iter().all(|(k, _)| k != "unknown"));
     assert!(s.timeouts <= s.fly_aways);
     assert!(s.missed_detections <= s.runs && s.false_alarms <= s.runs);
     let [lo, hi] = s.success_rate_ci95;

@@ -251,6 +251,14 @@ fn print_summary(s: &Summary, out: &Path) {
         s.timeouts,
         s.flying
     );
+    if !s.terminations.is_empty() {
+        let why: Vec<String> = s
+            .terminations
+            .iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        say!("  terminated by cause: {}", why.join(", "));
+    }
     say!(
         "  success {:.2} % (95 % Wilson {:.2}-{:.2} %)  missed {}  false alarms {}",
         100.0 * s.success_rate,

@@ -35,6 +35,13 @@ pub struct Handover {
     pub min_spin_rad_s: f64,
     /// All three held this long.
     pub hold_s: f64,
+    /// And the vehicle climbing no faster than this (m/s up), when set: the landing plan's first
+    /// leg is one 7th-order segment of at least `landing.min_duration_s`, and from a climb of v
+    /// its reference rises on ≈ 0.7 s · v above the hand-over (0.35, 0.5, 0.73 m from 0.5, 0.7,
+    /// 1 m/s over 3 s), so a climb the failure left is braked here, by the vertical-speed loop,
+    /// before the plan starts.
+    #[serde(default)]
+    pub max_climb_m_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -56,6 +63,15 @@ pub struct RecoveryConfig {
     /// Integral gain on the vertical-speed error: the weight and thrust the model does not know
     /// (±15 % mass, ±10 % thrust in the campaign) would otherwise leave a climb or a sink.
     pub vertical_integral_1_s2: f64,
+    /// The vertical-speed error the integral takes in is at least this (m/s, ≤ 0), when set: on
+    /// the side that asks for more thrust, it learns the weight the model does not know slowly
+    /// and the speed the failure left not at all. Unclipped, braking a 2 m/s descent winds it
+    /// ≈ 0.3 g "heavier" in a second; that carries into the landing as weight, and a vehicle
+    /// lighter than believed climbs into the ceiling. The other side stays whole: a light or
+    /// strong plant (the ceiling's cases) needs its bias learnt fast, and a climb it brakes winds
+    /// it the way that vehicle needs anyway.
+    #[serde(default)]
+    pub vertical_integral_min_error_m_s: Option<f64>,
     /// The thrust's vertical share is never taken as less than this (tilt beyond 60°: no attempt
     /// to hold altitude).
     pub min_cos_tilt: f64,
@@ -102,6 +118,9 @@ impl Validate for RecoveryConfig {
         crate::config::finite("descent_speed_m_s", &[self.descent_speed_m_s])?;
         positive("vertical_gain_1_s", self.vertical_gain_1_s)?;
         non_negative("vertical_integral_1_s2", self.vertical_integral_1_s2)?;
+        if let Some(e) = self.vertical_integral_min_error_m_s {
+            in_range("vertical_integral_min_error_m_s", e, -100.0, 0.0)?;
+        }
         in_range("min_cos_tilt", self.min_cos_tilt, 0.05, 1.0)?;
         non_negative("spin_up_fraction", self.spin_up_fraction)?;
         let h = &self.handover;
@@ -109,6 +128,9 @@ impl Validate for RecoveryConfig {
         positive("handover.max_rate_rad_s", h.max_rate_rad_s)?;
         non_negative("handover.min_spin_rad_s", h.min_spin_rad_s)?;
         crate::config::duration("handover.hold_s", h.hold_s)?;
+        if let Some(c) = h.max_climb_m_s {
+            crate::config::finite("handover.max_climb_m_s", &[c])?;
+        }
         if let Some(t) = &self.landing {
             crate::config::all_non_negative("landing.position_kp", &t.position_kp)?;
             crate::config::all_non_negative("landing.velocity_kd", &t.velocity_kd)?;
@@ -240,7 +262,13 @@ impl Recovery {
         let v = &self.vehicle;
         let err = self.cfg.descent_speed_m_s - state.velocity.z;
         let bound = 0.3 * v.gravity_m_s2;
-        self.vertical_i = (self.vertical_i + self.cfg.vertical_integral_1_s2 * err * self.period_s)
+        let before = self.vertical_i;
+        let taken = self
+            .cfg
+            .vertical_integral_min_error_m_s
+            .map_or(err, |e| err.max(e));
+        self.vertical_i = (self.vertical_i
+            + self.cfg.vertical_integral_1_s2 * taken * self.period_s)
             .clamp(-bound, bound);
         let accel_down = self.cfg.vertical_gain_1_s * err + self.vertical_i;
         // Vertical drag helps a descent and hinders a climb.
@@ -249,7 +277,26 @@ impl Recovery {
         let up_b = r.transpose() * Vector3::new(0.0, 0.0, -1.0);
         let cos_tilt = (-up_b.z).max(self.cfg.min_cos_tilt);
         let u = (v.mass_kg * (v.gravity_m_s2 - accel_down) - drag) / cos_tilt;
-        self.steer(state, &Vector3::new(0.0, 0.0, -1.0), u)
+        let out = self.steer(state, &Vector3::new(0.0, 0.0, -1.0), u);
+        self.hold_wound_integral(before, u, out.thrust_n);
+        out
+    }
+
+    /// Anti-windup (conditional integration): while the collective flown is not the one asked
+    /// for — clipped at the allocation's ceiling or floor, or raised for the spin-up — the
+    /// integral does not move the way that asks for more of the clipping (braking a climb at the
+    /// floor, it would otherwise learn "lighter" from the climb, not from the weight). The
+    /// windup of issue 10's descending failures happened with the collective unclipped (the
+    /// drag feed-forward kept it near the weight); `vertical_integral_min_error_m_s` is what
+    /// bounds that one.
+    fn hold_wound_integral(&mut self, before: f64, asked_n: f64, flown_n: f64) {
+        let tol = 1e-6 * self.vehicle.weight_n();
+        let raised = flown_n > asked_n + tol;
+        let lowered = flown_n < asked_n - tol;
+        // A larger integral asks for more downward acceleration: less collective.
+        if (raised && self.vertical_i > before) || (lowered && self.vertical_i < before) {
+            self.vertical_i = before;
+        }
     }
 
     /// Primary-axis flight along `reference`: the acceleration the plan needs, from the errors,
@@ -283,6 +330,7 @@ impl Recovery {
         // The vertical integral of recovery carries over (the same unknown weight), now on the
         // position error like the horizontal one.
         let bound = 0.3 * v.gravity_m_s2;
+        let before = self.vertical_i;
         self.vertical_i = (self.vertical_i + t.integral_ki * ep.z * dt).clamp(-bound, bound);
         a.z += self.vertical_i;
         // Drag on the (ground) velocity is part of what the thrust must supply.
@@ -304,7 +352,9 @@ impl Recovery {
         let rm = state.attitude.to_rotation_matrix();
         let body_axis = rm * Vector3::new(0.0, 0.0, -1.0);
         let along = body_axis.dot(&axis).max(self.cfg.min_cos_tilt);
-        self.steer(state, &axis, u / along)
+        let out = self.steer(state, &axis, u / along);
+        self.hold_wound_integral(before, u / along, out.thrust_n);
+        out
     }
 
     /// Regulate the body's thrust axis onto the world direction `axis` with collective `u`.
@@ -318,8 +368,12 @@ impl Recovery {
         let v = &self.vehicle;
         // Below the laws' spin the collective is raised to spin up sooner (the yaw torque is
         // (ρc/ρu)·u): the spin is what lets the pair's one torque reach the tumble.
+        // Not while climbing, though: at the weight a climb the failure left goes on unbraked
+        // through the spin-up (0.3-0.6 s), about 1 m from 2-3 m/s, the monitor's ceiling; the
+        // climb is braked first, with the collective the vertical loop asks for.
         let spinning = w.z * self.frame.spin_sign() >= self.cfg.handover.min_spin_rad_s;
-        let u = if spinning {
+        let climbing = state.velocity.z < 0.0;
+        let u = if spinning || climbing {
             u
         } else {
             u.max(self.cfg.spin_up_fraction * v.weight_n())
@@ -331,7 +385,8 @@ impl Recovery {
         let h = &self.cfg.handover;
         let inside = (-d.z).clamp(-1.0, 1.0).acos() <= h.max_tilt_deg.to_radians()
             && w.xy().norm() <= h.max_rate_rad_s
-            && w.z * self.frame.spin_sign() >= h.min_spin_rad_s;
+            && w.z * self.frame.spin_sign() >= h.min_spin_rad_s
+            && h.max_climb_m_s.is_none_or(|c| -state.velocity.z <= c);
         self.inside_s = if inside {
             self.inside_s + self.period_s
         } else {
@@ -450,6 +505,7 @@ mod tests {
             descent_speed_m_s: 0.5,
             vertical_gain_1_s: 2.0,
             vertical_integral_1_s2: 1.0,
+            vertical_integral_min_error_m_s: None,
             min_cos_tilt: 0.5,
             spin_up_fraction: 1.0,
             handover: Handover {
@@ -457,6 +513,7 @@ mod tests {
                 max_rate_rad_s: 1.0,
                 min_spin_rad_s: 3.0,
                 hold_s: 0.1,
+                max_climb_m_s: None,
             },
             landing: None,
         }
@@ -519,6 +576,134 @@ mod tests {
             let spin = s.body_rates.z * pair.frame(&v).spin_sign();
             assert!((3.0..12.0).contains(&spin), "motor {failed}: spin {spin}");
         }
+    }
+
+    /// The plant of a mismatched campaign run: lighter and stronger than believed (the ceiling's
+    /// cases in issue 10: mass factor 0.85, thrust factor 1.1).
+    fn light(v: &Vehicle) -> Vehicle {
+        let mut p = v.clone();
+        p.mass_kg *= 0.85;
+        p.thrust_coefficient_n_s2 *= 1.1;
+        p
+    }
+
+    /// Fly `rec.step` from `start` on `plant_vehicle` for `s` seconds: the highest rise above the
+    /// start (m), the fastest climb once the vertical speed first reached the held descent (m/s
+    /// up), and the vertical integral then (m/s², positive: less collective).
+    fn fly_vertical(
+        rec: &mut Recovery,
+        plant_vehicle: Vehicle,
+        start: State,
+        s: f64,
+    ) -> (f64, f64, f64) {
+        let mut plant = Plant::new(plant_vehicle, start, true);
+        let (mut rise, mut climb_after) = (0.0f64, f64::NEG_INFINITY);
+        let mut turned = false;
+        let mut at_turn = f64::NAN;
+        let v0 = start.velocity.z;
+        for _ in 0..(s / 0.01) as usize {
+            let out = rec.step(plant.state());
+            for _ in 0..10 {
+                plant.step(&out.speeds.speeds, 0.001);
+            }
+            let st = plant.state();
+            rise = rise.max(start.position.z - st.position.z);
+            let held = rec.cfg.descent_speed_m_s;
+            if !turned && (st.velocity.z - held) * (v0 - held) <= 0.0 {
+                turned = true;
+                at_turn = rec.vertical_i;
+            }
+            if turned {
+                climb_after = climb_after.max(-st.velocity.z);
+            }
+        }
+        (rise, climb_after, at_turn)
+    }
+
+    /// A failure while climbing at 2.5 m/s on a plant 15 % light and 10 % strong: the climb is
+    /// braked from the first tick. The pair's collective floor (0.3 of the believed weight) is
+    /// 0.3·1.1/0.85 = 0.39 of the true weight, so the deceleration is at least 0.61 g (drag
+    /// adds to it): the climb ends within 2.5²/(2·0.61·9.81) = 0.52 m, plus ≈ 0.08 m while the
+    /// motors (30 ms) come down. The monitor's ceiling is 1 m. Holding the spin-up collective at
+    /// the weight instead (1.29 of this plant's weight) would keep it climbing through the spin-up.
+    #[test]
+    fn an_inherited_climb_is_braked_within_the_ceiling() {
+        let v = vehicle();
+        let pair = Pair::surviving(Motor::new(2).expect("motor"));
+        let start = State {
+            position: Vector3::new(0.0, 0.0, -20.0),
+            velocity: Vector3::new(0.0, 0.0, -2.5),
+            attitude: UnitQuaternion::from_euler_angles(-0.05, 0.0, 0.0),
+            body_rates: Vector3::new(-0.5, 0.0, 0.1),
+        };
+        let mut c = cfg();
+        c.vertical_gain_1_s = 3.0;
+        c.vertical_integral_1_s2 = 2.0;
+        let gains = GainSchedule::new(&c, &v, pair, 0.01);
+        let mut rec = Recovery::new(&c, &limits(), &v, &gains, 0.01);
+        let (rise, _, _) = fly_vertical(&mut rec, light(&v), start, 3.0);
+        assert!(rise < 0.7, "rose {rise} m");
+    }
+
+    /// A failure while descending at 2.2 m/s, tilted 23°, on a plant 3 % light, 8 % strong and
+    /// with 30 % less drag (campaign seed 1, run 2525 of issue 10): braking the descent must not
+    /// wind the integral into "heavier", which would carry into the landing as weight (the
+    /// vehicle climbed out of it into the ceiling). With the integral's intake clipped at
+    /// −0.5 m/s on that side, held at 2.2 m/s down for the 0.9 s that run took to brake, it loses
+    /// at most 2 /s² · 0.5 m/s · 0.9 s = 0.9 m/s² (unclipped: 2 · 1.7 · 0.9 = 3.1, past the
+    /// 0.3 g = 2.94 bound). Flown on the plant it brakes without a climb and learns the bias that
+    /// holds 0.5 m/s down there (the weight, thrust and drag the model does not know).
+    #[test]
+    fn braking_a_descent_does_not_wind_the_integral_into_a_climb() {
+        let v = vehicle();
+        let mut plant_vehicle = v.clone();
+        plant_vehicle.mass_kg *= 0.97;
+        plant_vehicle.thrust_coefficient_n_s2 *= 1.08;
+        for d in &mut plant_vehicle.translational_drag_n_s_m {
+            *d *= 0.7;
+        }
+        let pair = Pair::surviving(Motor::new(2).expect("motor"));
+        let start = State {
+            position: Vector3::new(0.0, 0.0, -20.0),
+            velocity: Vector3::new(0.0, 0.0, 2.2),
+            attitude: UnitQuaternion::from_euler_angles(-0.4, 0.0, 0.0),
+            body_rates: Vector3::new(-0.5, 0.0, 0.1),
+        };
+        let mut c = cfg();
+        c.vertical_gain_1_s = 3.0;
+        c.vertical_integral_1_s2 = 2.0;
+        let held = |c: &RecoveryConfig| {
+            let gains = GainSchedule::new(c, &v, pair, 0.01);
+            let mut rec = Recovery::new(c, &limits(), &v, &gains, 0.01);
+            for _ in 0..90 {
+                rec.step(&start);
+            }
+            rec.vertical_i
+        };
+        let unclipped = held(&c);
+        assert!(
+            unclipped < -2.9,
+            "unclipped: {unclipped} (the case this guards)"
+        );
+        c.vertical_integral_min_error_m_s = Some(-0.5);
+        let clipped = held(&c);
+        assert!((clipped + 0.9).abs() < 0.02, "clipped: {clipped}");
+
+        let gains = GainSchedule::new(&c, &v, pair, 0.01);
+        let mut rec = Recovery::new(&c, &limits(), &v, &gains, 0.01);
+        let (_, climb, _) = fly_vertical(&mut rec, plant_vehicle.clone(), start, 5.0);
+        assert!(climb < 0.0, "climbed at {climb} m/s after braking");
+        // The bias b that holds 0.5 m/s down: thrust·k_p/k = m_p·g − d_p·0.5, with the believed
+        // thrust m·(g − b) − d·0.5.
+        let p = &plant_vehicle;
+        let thrust = (p.mass_kg * p.gravity_m_s2 - p.translational_drag_n_s_m[2] * 0.5)
+            / (p.thrust_coefficient_n_s2 / v.thrust_coefficient_n_s2);
+        let want = v.gravity_m_s2 - (thrust + v.translational_drag_n_s_m[2] * 0.5) / v.mass_kg;
+        assert!(
+            (rec.vertical_i - want).abs() < 0.1,
+            "integral {}, want {want}",
+            rec.vertical_i
+        );
     }
 
     /// The doubling gives the gain the plain Riccati iteration converges to.

@@ -78,6 +78,14 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
     ] {
         let _ = writeln!(m, "| {k} | {v} |");
     }
+    if !s.terminations.is_empty() {
+        let why: Vec<String> = s
+            .terminations
+            .iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        let _ = writeln!(m, "\nTerminated, by cause: {}.", why.join(", "));
+    }
     let _ = writeln!(m, "\n| figure | p50 / p95 / p99 / max |\n|---|---|");
     let _ = writeln!(m, "| landing error | {} |", pct(&s.landing_error_m, "m"));
     let _ = writeln!(

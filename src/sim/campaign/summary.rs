@@ -73,6 +73,10 @@ pub struct Summary {
     pub altitude_gain_m_max: Option<f64>,
     /// Terminations for tilt (the rest: a flying motor detected as failed).
     pub terminated_by_tilt: usize,
+    /// Terminated runs per cause (the rows' `termination`: "tilt", "motor", or the safety
+    /// monitor's reason: "ceiling", "fence", ...), most frequent first.
+    #[serde(default)]
+    pub terminations: Vec<(String, usize)>,
     /// Per failure kind: runs and landed.
     pub by_kind: Vec<(String, usize, usize)>,
     /// Vehicle time flown, in all.
@@ -110,6 +114,22 @@ pub fn summarise(
             (k, of.len(), l)
         })
         .collect();
+    let mut terminations: Vec<(String, usize)> = Vec::new();
+    for r in rows
+        .iter()
+        .filter(|r| r.result.outcome == Outcome::Terminated)
+    {
+        let why = if r.result.termination.is_empty() {
+            "unknown"
+        } else {
+            r.result.termination.as_str()
+        };
+        match terminations.iter_mut().find(|(k, _)| k == why) {
+            Some((_, n)) => *n += 1,
+            None => terminations.push((why.to_string(), 1)),
+        }
+    }
+    terminations.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
     Summary {
         spec: spec.to_string(),
         runs: n,
@@ -140,6 +160,7 @@ pub fn summarise(
             .filter_map(|r| r.result.altitude_gain_m)
             .reduce(f64::max),
         terminated_by_tilt: rows.iter().filter(|r| r.result.terminated_by_tilt).count(),
+        terminations,
         by_kind,
         vehicle_s: rows.iter().map(|r| r.result.flight_s).sum(),
         wall_s,
