@@ -37,16 +37,18 @@ GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
 COMPONENT_NAMES = {SITL: "sitl", DAEMON: "daemon"}
 
 # The daemon's HEARTBEAT custom_mode.
-WAITING, NOMINAL, EMERGENCY, LANDED, TERMINATED = range(5)
+WAITING, NOMINAL, EMERGENCY, LANDED, TERMINATED, DEGRADED = range(6)
 MODE_NAMES = {WAITING: "WAITING", NOMINAL: "NOMINAL", EMERGENCY: "EMERGENCY",
-              LANDED: "LANDED", TERMINATED: "TERMINATED"}
+              LANDED: "LANDED", TERMINATED: "TERMINATED", DEGRADED: "DEGRADED"}
 
 # MAV_CMD_INJECT_FAILURE parameters.
 UNIT_MOTOR = mavlink.FAILURE_UNIT_SYSTEM_MOTOR  # 101
 UNIT_SIGNAL = mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL  # 105
 FAILURE_TYPES = {"ok": mavlink.FAILURE_TYPE_OK,  # 0
                  "off": mavlink.FAILURE_TYPE_OFF,  # 1
-                 "prop": mavlink.FAILURE_TYPE_WRONG}  # 4: this project's "propeller lost"
+                 "prop": mavlink.FAILURE_TYPE_WRONG,  # 4: this project's "propeller lost"
+                 # 5: a damaged propeller keeping the SITL's SIM_PARTIAL_K of its thrust
+                 "partial": mavlink.FAILURE_TYPE_SLOW}
 
 # SET_POSITION_TARGET_LOCAL_NED: use the position only.
 POSITION_ONLY = 0b110111111000  # 3576

@@ -4,6 +4,8 @@
 Examples:
   inject_failure.py --motor 2 --type off      # motor 2 stops
   inject_failure.py --motor 3 --type prop     # motor 3 loses its propeller (FAILURE_TYPE_WRONG)
+  inject_failure.py --motor 1 --type partial  # a damaged propeller keeping SIM_PARTIAL_K of its
+                                              # thrust (FAILURE_TYPE_SLOW)
   inject_failure.py --motor 2 --type ok       # clear
   inject_failure.py --signal off              # cut the vehicle's state stream to the daemon
   inject_failure.py --signal ok               # restore it

@@ -259,6 +259,24 @@ fn print_summary(s: &Summary, out: &Path) {
         s.missed_detections,
         s.false_alarms
     );
+    if s.degraded > 0 || s.by_kind.iter().any(|(k, _, _)| k == "partial") {
+        let why: Vec<String> = s
+            .escalated
+            .iter()
+            .map(|(w, n)| format!("{w} {n}"))
+            .collect();
+        say!(
+            "  partial: DEGRADED {}  landed as a quadrotor {}  escalated to birotor {} ({})",
+            s.degraded,
+            s.degraded_landed,
+            s.escalated.iter().map(|(_, n)| n).sum::<usize>(),
+            if why.is_empty() {
+                "none".to_string()
+            } else {
+                why.join(", ")
+            }
+        );
+    }
     say!("wrote {}", out.display());
 }
 

@@ -182,6 +182,8 @@ pub struct SitlParams {
     /// The realistic plant's noises (`plant.estimate`'s noise and bias walk, `plant.esc`'s σ),
     /// scaled: 0 none, 1 as configured. Nothing to scale on the ideal plant.
     pub noise_scale: f64,
+    /// What a propeller damaged by MAV_CMD_INJECT_FAILURE (FAILURE_TYPE_SLOW) keeps of its thrust.
+    pub partial_fraction: f64,
 }
 
 impl SitlParams {
@@ -192,6 +194,7 @@ impl SitlParams {
             wind_m_s: wind.map_or(0.0, |w| w.steady_m_s),
             wind_toward_deg: wind.map_or(0.0, |w| w.steady_toward_deg),
             noise_scale: 1.0,
+            partial_fraction: crate::sim::vehicle::DEFAULT_PARTIAL_FRACTION,
         }
     }
 }
@@ -245,6 +248,18 @@ pub static SITL_PARAMS: &[Param<SitlParams>] = &[
         apply: Apply::Now,
         get: |c| c.noise_scale,
         set: |c, v| c.noise_scale = v,
+    },
+    Param {
+        name: "SIM_PARTIAL_K",
+        kind: Kind::Real,
+        min: 0.0,
+        max: 1.0,
+        unit: "",
+        path: "partial_fraction",
+        doc: "thrust a propeller damaged by MAV_CMD_INJECT_FAILURE FAILURE_TYPE_SLOW keeps",
+        apply: Apply::Now,
+        get: |c| c.partial_fraction,
+        set: |c, v| c.partial_fraction = v,
     },
 ];
 
@@ -959,6 +974,7 @@ impl Sitl {
         match SITL_PARAMS[i].name {
             "SIM_FAIL_SCHED" => self.veh.set_schedule(p.failures_on),
             "SIM_WIND_SPD" | "SIM_WIND_DIR" => self.apply_wind(&pm),
+            "SIM_PARTIAL_K" => self.veh.set_partial_fraction(p.partial_fraction),
             _ => self.apply_noise(&pm),
         }
     }

@@ -65,6 +65,11 @@ pub const FILES: &[File] = &[
         include_str!("../../config/campaign-nominal.toml"),
     ),
     file(
+        "campaign-partial.toml",
+        Kind::Campaign,
+        include_str!("../../config/campaign-partial.toml"),
+    ),
+    file(
         "campaign-x450.toml",
         Kind::Campaign,
         include_str!("../../config/campaign-x450.toml"),

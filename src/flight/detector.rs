@@ -16,6 +16,7 @@
 //! cue naming another motor is still reported, as any further failure is.
 pub mod imu;
 pub mod motion;
+pub mod partial;
 
 use super::motor::Motor;
 use super::vehicle::Vehicle;
@@ -24,6 +25,7 @@ use imu::ImuCue;
 pub use imu::{ImuCueConfig, ImuSample};
 use motion::{MotionCue, MotionCueConfig};
 use nalgebra::Vector3;
+use partial::{EscEvidence, PartialConfig};
 use serde::{Deserialize, Serialize};
 
 /// One ESC_STATUS (or ESC_TELEMETRY_1_TO_4): measured speed and current per motor.
@@ -169,6 +171,10 @@ pub struct DetectorConfig {
     /// The motion cue at the IMU's rate (needs `motion`); absent: the state rate only.
     #[serde(default)]
     pub imu: Option<ImuCueConfig>,
+    /// The partial-failure judgement and effectiveness estimate (issue 10); absent: every
+    /// detection is a full loss.
+    #[serde(default)]
+    pub partial: Option<PartialConfig>,
 }
 
 fn fraction(key: &str, v: f64) -> Result<(), KeyError> {
@@ -199,6 +205,9 @@ impl Validate for DetectorConfig {
         )?;
         if let Some(m) = &self.motion {
             m.validate().map_err(|e| e.within("motion"))?;
+        }
+        if let Some(p) = &self.partial {
+            p.validate().map_err(|e| e.within("partial"))?;
         }
         if let Some(m) = &self.imu {
             m.validate().map_err(|e| e.within("imu"))?;
@@ -300,6 +309,8 @@ pub struct Detector {
     imu: Option<ImuCue>,
     /// The last state time the motion cue was stepped at.
     last_motion_us: u64,
+    /// Each motor's newest valid ESC sample against a healthy motor (the partial judgement's).
+    evidence: [Option<EscEvidence>; 4],
 }
 
 impl Detector {
@@ -332,7 +343,13 @@ impl Detector {
                 _ => None,
             },
             last_motion_us: 0,
+            evidence: [None; 4],
         }
+    }
+
+    /// Motor index `i`'s newest ESC sample against a healthy motor, if judged.
+    pub fn evidence(&self, i: usize) -> Option<&EscEvidence> {
+        self.evidence.get(i).and_then(|e| e.as_ref())
     }
 
     /// The IMU-rate motion cue, if configured.
@@ -580,6 +597,18 @@ impl Detector {
                 None => w.clamp(0.0, cmd),
             };
             m.expected = Some(lagged);
+            {
+                // The load a propeller draws at the speed measured: a damaged one a fraction of
+                // it, a lost one none (a lagged command would mistake a fast spin-up for load).
+                let expected = lagged.min(cmd);
+                let load = self.vehicle.expected_current_a(w) - i0;
+                self.evidence[i] = (expected > 0.0 && load > 0.0).then(|| EscEvidence {
+                    time_us: t,
+                    speed_ratio: w / expected,
+                    load_fraction: (s.current_a[i] - i0) / load,
+                    load_a: load,
+                });
+            }
             if m.failed
                 .is_some_and(|d| d.cause != Cause::Motion || m.confirmed)
             {

@@ -2,7 +2,7 @@
 //! reference, position PD to a desired acceleration, thrust and desired attitude (tilt limited),
 //! attitude PD on the quaternion error with gyroscopic compensation, and the quadrotor mixer.
 use super::reference::Reference;
-use super::rotors::{invert_quad, max_squared_speed, QuadMix};
+use super::rotors::{invert_quad_effective, max_squared_speed, QuadMix};
 use super::state::State;
 use super::vehicle::Vehicle;
 use crate::config::{all_non_negative, all_positive, non_negative, positive, KeyError, Validate};
@@ -121,6 +121,8 @@ pub struct QuadController {
     period_s: f64,
     reference: Option<RefState>,
     last: QuadOutput,
+    /// Each rotor's effectiveness (1: healthy; a damaged propeller's k̂ in DEGRADED).
+    effectiveness: [f64; 4],
 }
 
 /// Angle wrapped to (−π, π].
@@ -152,12 +154,43 @@ impl QuadController {
             period_s,
             reference: None,
             last: QuadOutput::default(),
+            effectiveness: [1.0; 4],
         }
+    }
+
+    /// Each rotor's effectiveness for the mixer and its limits: the fraction of its thrust (and
+    /// reaction torque) it keeps, in (0, 1]; non-finite or non-positive values are taken as 1
+    /// and the rest clamped to [0.01, 1].
+    pub fn set_effectiveness(&mut self, e: [f64; 4]) {
+        self.effectiveness = e.map(|k| {
+            if k.is_finite() && k > 0.0 {
+                k.clamp(0.01, 1.0)
+            } else {
+                1.0
+            }
+        });
+    }
+
+    pub fn effectiveness(&self) -> [f64; 4] {
+        self.effectiveness
     }
 
     /// Restart the reference from the vehicle's state at the next step (e.g. on entering the mode).
     pub fn reset(&mut self) {
         self.reference = None;
+    }
+
+    /// Stop where the vehicle is: the reference at its position, at rest, so that the position
+    /// loop brakes at once with all the authority it has (rather than along the speed- and
+    /// acceleration-limited reference, which carries a 3 m/s climb 2 m on).
+    pub fn stop(&mut self, state: &State) {
+        self.reference = Some(RefState {
+            setpoint: state.position,
+            setpoint_velocity: Vector3::zeros(),
+            position: state.position,
+            velocity: Vector3::zeros(),
+            yaw: state.euler().z,
+        });
     }
 
     /// One control period.
@@ -210,7 +243,7 @@ impl QuadController {
         let yaw_limited = tau.z < lo || tau.z > hi;
         tau.z = tau.z.min(hi).max(lo);
 
-        let inv = invert_quad(&self.vehicle, thrust, &tau);
+        let inv = invert_quad_effective(&self.vehicle, thrust, &tau, &self.effectiveness);
         self.last = QuadOutput {
             speeds: inv.speeds,
             saturated: inv.saturated,
@@ -299,7 +332,9 @@ impl QuadController {
     fn limit_tilt_torque(&self, u: f64, tau: &mut Vector3<f64>) -> bool {
         let mix = QuadMix::new(&self.vehicle, u, tau);
         let a = mix.thrust;
-        let room = a.min(max_squared_speed(&self.vehicle) - a).max(0.0);
+        // The weakest rotor bounds the room: it reaches e_i·ω_max² of squared-speed share.
+        let e_min = self.effectiveness.iter().copied().fold(1.0, f64::min);
+        let room = a.min(e_min * max_squared_speed(&self.vehicle) - a).max(0.0);
         let need = mix.pair24.abs().max(mix.pair13.abs());
         if need <= room {
             return false;
@@ -318,11 +353,17 @@ impl QuadController {
         let mix = QuadMix::new(&self.vehicle, u, tau);
         // s_i = base_i + sign_i·y: the y that keep each s_i within [0, ω_max²].
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (base, sign) in mix.squared_without_yaw().into_iter().zip(mix.yaw_sign()) {
+        for ((base, sign), e) in mix
+            .squared_without_yaw()
+            .into_iter()
+            .zip(mix.yaw_sign())
+            .zip(self.effectiveness)
+        {
+            let top = e * wmax2;
             let (y0, y1) = if sign > 0.0 {
-                (-base, wmax2 - base)
+                (-base, top - base)
             } else {
-                (base - wmax2, base)
+                (base - top, base)
             };
             lo = lo.max(y0);
             hi = hi.min(y1);

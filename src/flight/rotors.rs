@@ -315,17 +315,31 @@ pub fn max_squared_speed(v: &Vehicle) -> f64 {
 
 /// Quadrotor mixer: rotor speeds for thrust and the three torques, clamped (used in nominal flight).
 pub fn invert_quad(v: &Vehicle, u: f64, tau: &Vector3<f64>) -> PairSpeeds {
+    invert_quad_effective(v, u, tau, &[1.0; 4])
+}
+
+/// The quadrotor mixer with each rotor's effectiveness (the fraction of its thrust and reaction
+/// torque a damaged propeller keeps, issue 10): rotor i gives `effectiveness[i]`·ρ·ω², so it
+/// turns at √(s_i / e_i) for the squared-speed share s_i a healthy rotor would need.
+pub fn invert_quad_effective(
+    v: &Vehicle,
+    u: f64,
+    tau: &Vector3<f64>,
+    effectiveness: &[f64; 4],
+) -> PairSpeeds {
     let s = QuadMix::new(v, u, tau).squared();
     let wmax2 = max_squared_speed(v);
     let mut speeds = [0.0; 4];
     let mut saturated = false;
     for i in 0..4 {
-        let c = if s[i].is_nan() {
+        let e = effectiveness[i];
+        let need = if e == 1.0 { s[i] } else { s[i] / e };
+        let c = if need.is_nan() {
             0.0
         } else {
-            s[i].clamp(0.0, wmax2)
+            need.clamp(0.0, wmax2)
         };
-        saturated |= c != s[i];
+        saturated |= c != need;
         speeds[i] = c.sqrt();
     }
     PairSpeeds { speeds, saturated }

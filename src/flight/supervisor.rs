@@ -4,6 +4,7 @@
 //! switches the opposite motor off and flies the surviving pair's birotor law along the emergency
 //! landing plan to touchdown (LANDED, motors off). A failure of a flying motor in birotor flight,
 //! or a tilt past the limit, terminates (all motors off).
+use super::detector::partial::{Effectiveness, PartialConfig};
 use super::detector::{
     Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, ImuSample, Telemetry,
 };
@@ -15,7 +16,7 @@ use super::quad::{QuadController, QuadGains, QuadTarget};
 use super::queue::Queue;
 use super::recovery::{GainSchedule, Recovery, RecoveryConfig};
 use super::reference::Reference;
-use super::rotors::{invert_pair, invert_quad, CollectiveLimits, Pair};
+use super::rotors::{invert_pair, invert_quad_effective, CollectiveLimits, Pair};
 use super::safety::{Observation, Reason, Rung, SafetyConfig, SafetyMonitor};
 use super::state::{euler_rates, State};
 use super::vehicle::Vehicle;
@@ -43,6 +44,9 @@ pub enum Mode {
     Emergency,
     Landed,
     Terminated,
+    /// A damaged propeller (issue 10): still a quadrotor, with that rotor's effectiveness
+    /// re-estimated in the mixer, landing where it is.
+    Degraded,
 }
 
 impl Mode {
@@ -54,18 +58,20 @@ impl Mode {
             Mode::Emergency => 2,
             Mode::Landed => 3,
             Mode::Terminated => 4,
+            Mode::Degraded => 5,
         }
     }
     /// The mode a HEARTBEAT `custom_mode` stands for.
     pub fn from_number(n: u32) -> Option<Mode> {
         Self::ALL.into_iter().find(|m| m.number() == n)
     }
-    pub const ALL: [Mode; 5] = [
+    pub const ALL: [Mode; 6] = [
         Mode::Waiting,
         Mode::Nominal,
         Mode::Emergency,
         Mode::Landed,
         Mode::Terminated,
+        Mode::Degraded,
     ];
     pub fn name(self) -> &'static str {
         match self {
@@ -74,6 +80,7 @@ impl Mode {
             Mode::Emergency => "EMERGENCY",
             Mode::Landed => "LANDED",
             Mode::Terminated => "TERMINATED",
+            Mode::Degraded => "DEGRADED",
         }
     }
 }
@@ -218,6 +225,19 @@ pub enum Event {
         /// ...and, if another flies until it engages, that one.
         handover: Option<LawKind>,
     },
+    /// A detection judged a damaged propeller the quadrotor can fly on (DEGRADED): the fraction
+    /// of thrust it keeps, as first estimated.
+    Degraded {
+        detection: Detection,
+        effectiveness: f64,
+    },
+    /// DEGRADED gave up on the damaged rotor: the birotor emergency follows (its `Failure`).
+    Escalated {
+        motor: Motor,
+        /// k̂ then.
+        effectiveness: f64,
+        why: Escalation,
+    },
     /// The emergency landing plan: where it will touch down.
     Plan {
         landing: Vector3<f64>,
@@ -248,6 +268,27 @@ pub enum StaleRung {
     Fresh,
     Hover,
     Descent,
+}
+
+/// Why DEGRADED escalated to the birotor emergency.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Escalation {
+    /// k̂ stayed below the flyable floor.
+    Effectiveness,
+    /// The tilt passed the limit: the quadrotor is not holding its attitude.
+    Tilt,
+    /// A full-loss cue named another motor.
+    Failure(Motor),
+}
+
+impl Escalation {
+    pub fn name(self) -> &'static str {
+        match self {
+            Escalation::Effectiveness => "effectiveness",
+            Escalation::Tilt => "tilt",
+            Escalation::Failure(_) => "failure",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -332,6 +373,18 @@ enum Phase {
     Emergency(Emergency),
     Landed,
     Terminated,
+    Degraded(Degraded),
+}
+
+/// Quadrotor flight on a damaged rotor.
+#[derive(Debug, Clone)]
+struct Degraded {
+    motor: Motor,
+    estimate: Effectiveness,
+    /// The last motion residual fed to the estimate (not fed twice).
+    fed: Option<Vector3<f64>>,
+    /// The quadrotor has been told to stop where it is (the first DEGRADED step).
+    stopped: bool,
 }
 
 impl Phase {
@@ -339,6 +392,7 @@ impl Phase {
         match self {
             Phase::Waiting => Mode::Waiting,
             Phase::Nominal => Mode::Nominal,
+            Phase::Degraded(_) => Mode::Degraded,
             Phase::Emergency(_) => Mode::Emergency,
             Phase::Landed => Mode::Landed,
             Phase::Terminated => Mode::Terminated,
@@ -414,6 +468,8 @@ pub struct Supervisor {
     /// Monitor role: the autopilot's reported motor outputs (core time, rad/s), newest and the
     /// one before it (`on_outputs`).
     outputs: [Option<(u64, [f64; 4])>; 2],
+    /// The partial-failure judgement (the detector file's `[partial]`); None: none.
+    partial: Option<PartialConfig>,
 }
 
 impl Supervisor {
@@ -449,6 +505,7 @@ impl Supervisor {
             stale: StaleRung::Fresh,
             quad_landing: None,
             outputs: [None; 2],
+            partial: detector.partial,
             schedules: cfg.recovery.as_ref().map(|r| {
                 [Pair::Motors13, Pair::Motors24].map(|p| GainSchedule::new(r, vehicle, p, period_s))
             }),
@@ -588,6 +645,13 @@ impl Supervisor {
         // Judge the motors against what they are executing, not what was just sent.
         let cmd = self.executing(None);
         let d = self.detector.update(&cmd, s);
+        if let Phase::Degraded(g) = &mut self.phase {
+            if let Some(e) = self.detector.evidence(g.motor.index()) {
+                if e.time_us == s.time_us {
+                    g.estimate.on_esc(e);
+                }
+            }
+        }
         self.after_detector(d, &mut ev);
         checked(ev)
     }
@@ -598,7 +662,9 @@ impl Supervisor {
     /// motors change.
     pub fn on_imu(&mut self, s: &ImuSample) -> Events {
         let mut ev = Events::default();
-        if matches!(self.phase, Phase::Nominal) && self.cfg.nominal == NominalRole::Fly {
+        if matches!(self.phase, Phase::Nominal | Phase::Degraded(_))
+            && self.cfg.nominal == NominalRole::Fly
+        {
             if let Some(mut d) = self.detector.on_imu(s) {
                 let period_us = (self.period_s * 1e6).round() as u64;
                 if let Some(last) = self.last_time_us {
@@ -648,29 +714,44 @@ impl Supervisor {
         self.detections[idx] = Some(d);
         match &self.phase {
             Phase::Nominal => {
-                let pair = Pair::surviving(d.motor);
-                let (first, handover) = self.first_law();
-                ev.push(Event::Failure {
-                    detection: d,
-                    off: Some(d.motor.opposite()),
-                    pair: Some(pair),
-                    law: self.cfg.law,
-                    handover: handover.then_some(first),
+                if let Some(k0) = self.judge_partial(&d) {
+                    let estimate = Effectiveness::new(
+                        self.partial.as_ref().expect("judged"),
+                        &self.vehicle,
+                        k0,
+                        d.time_us,
+                    );
+                    let mut e = [1.0; 4];
+                    e[idx] = k0;
+                    self.quad.set_effectiveness(e);
+                    // Land as a quadrotor where it is: the operator's landing (issue 9's).
+                    self.quad_landing = Some(QuadLanding::default());
+                    ev.push(Event::Degraded {
+                        detection: d,
+                        effectiveness: k0,
+                    });
+                    let g = Degraded {
+                        motor: d.motor,
+                        estimate,
+                        fed: None,
+                        stopped: false,
+                    };
+                    self.enter(Phase::Degraded(g), ev);
+                    return;
+                }
+                self.birotor(d, ev);
+            }
+            Phase::Degraded(g) => {
+                // Another motor lost in full: the birotor emergency without it (its opposite
+                // off; the damaged rotor flies in the pair if it is not that opposite).
+                let (motor, k) = (g.motor, g.estimate.k());
+                ev.push(Event::Escalated {
+                    motor,
+                    effectiveness: k,
+                    why: Escalation::Failure(d.motor),
                 });
-                let stage = match self.recovery(pair) {
-                    Some(r) => Stage::Recovering(r),
-                    None => Stage::Law {
-                        law: Law::new(first, &self.laws, &self.vehicle, pair, self.period_s),
-                        handover,
-                        plan: None,
-                    },
-                };
-                let e = Emergency {
-                    pair,
-                    stage,
-                    safety: None,
-                };
-                self.enter(Phase::Emergency(e), ev);
+                self.quad_landing = None;
+                self.birotor(d, ev);
             }
             Phase::Emergency(e) => {
                 let flying = e.pair.is_active(d.motor);
@@ -696,6 +777,102 @@ impl Supervisor {
                 });
             }
         }
+    }
+
+    /// A full loss of `d.motor`: its opposite off, the birotor emergency with the other pair.
+    fn birotor(&mut self, d: Detection, ev: &mut Events) {
+        let pair = Pair::surviving(d.motor);
+        let (first, handover) = self.first_law();
+        ev.push(Event::Failure {
+            detection: d,
+            off: Some(d.motor.opposite()),
+            pair: Some(pair),
+            law: self.cfg.law,
+            handover: handover.then_some(first),
+        });
+        let stage = match self.recovery(pair) {
+            Some(r) => Stage::Recovering(r),
+            None => Stage::Law {
+                law: Law::new(first, &self.laws, &self.vehicle, pair, self.period_s),
+                handover,
+                plan: None,
+            },
+        };
+        let e = Emergency {
+            pair,
+            stage,
+            safety: None,
+        };
+        self.enter(Phase::Emergency(e), ev);
+    }
+
+    /// A damaged propeller the quadrotor can fly on? The fraction of thrust left, judged on the
+    /// detection's own call from the newest ESC sample (never later: a full loss is not delayed).
+    /// Only for the motion and current cues (a flag or a collapsed speed is a full loss), and only
+    /// while this supervisor flies the quadrotor itself.
+    fn judge_partial(&self, d: &Detection) -> Option<f64> {
+        let p = self.partial.as_ref()?;
+        let cue = matches!(d.cause, Cause::Motion | Cause::CurrentCollapse);
+        if !cue || self.cfg.nominal != NominalRole::Fly {
+            return None;
+        }
+        p.judge(
+            &self.vehicle,
+            self.detector.evidence(d.motor.index()),
+            d.time_us,
+        )
+    }
+
+    /// One DEGRADED step's judgement before the flight: feed the motion residual to k̂, and
+    /// escalate to the birotor emergency (this same step) when the quadrotor must give up on
+    /// the rotor; otherwise the mixer takes the new k̂.
+    fn degraded_judgement(&mut self, time_us: u64, measured: Option<&State>, ev: &mut Events) {
+        let Phase::Degraded(g) = &mut self.phase else {
+            return;
+        };
+        let i = g.motor.index();
+        if measured.is_some() {
+            if let Some(c) = self.detector.motion_cue() {
+                if let Some(r) = c.last_residual() {
+                    let col = c.columns()[i];
+                    let n = col.norm();
+                    if g.fed != Some(r.residual) && n > 0.0 {
+                        g.fed = Some(r.residual);
+                        g.estimate
+                            .on_motion(time_us, -r.residual.dot(&col) / n, r.signature[i]);
+                    }
+                }
+            }
+        }
+        let tilt = measured.map_or(0.0, |m| m.tilt());
+        let k = g.estimate.k();
+        if g.estimate.escalate(time_us, tilt) {
+            let why = if k >= g.estimate.floor() {
+                Escalation::Tilt
+            } else {
+                Escalation::Effectiveness
+            };
+            let motor = g.motor;
+            ev.push(Event::Escalated {
+                motor,
+                effectiveness: k,
+                why,
+            });
+            self.quad_landing = None;
+            let cause = self.detections[i].map_or(Cause::Motion, |d| d.cause);
+            self.birotor(
+                Detection {
+                    motor,
+                    cause,
+                    time_us,
+                },
+                ev,
+            );
+            return;
+        }
+        let mut e = [1.0; 4];
+        e[i] = k;
+        self.quad.set_effectiveness(e);
     }
 
     fn terminate(&mut self, why: Termination, ev: &mut Events) {
@@ -725,7 +902,10 @@ impl Supervisor {
     /// Safety checks and touchdown are judged only on measured states, so missing data is
     /// never taken for a tumble. None when there is nothing to fly on.
     pub fn coast(&mut self, time_us: u64) -> Option<(Command, Events)> {
-        if !matches!(self.mode(), Mode::Nominal | Mode::Emergency) {
+        if !matches!(
+            self.mode(),
+            Mode::Nominal | Mode::Degraded | Mode::Emergency
+        ) {
             return None;
         }
         let last = self.last_time_us.filter(|&t| time_us > t)?;
@@ -746,7 +926,7 @@ impl Supervisor {
         }
         // The motion cue judges the vehicle against the commands that fly it: this supervisor's
         // own in the fly role, the autopilot's reported outputs in the monitor role.
-        if matches!(self.phase, Phase::Nominal)
+        if matches!(self.phase, Phase::Nominal | Phase::Degraded(_))
             && (self.cfg.nominal == NominalRole::Fly || self.watching_outputs())
         {
             let cmd = self.executing(Some(time_us));
@@ -763,6 +943,7 @@ impl Supervisor {
         if matches!(self.phase, Phase::Waiting) {
             self.start(time_us, state, ev);
         }
+        self.degraded_judgement(time_us, measured, ev);
         // The laws fly the state predicted for when this command acts; safety checks and
         // touchdown use the measured one.
         let predicted = self.predictor.predict(state);
@@ -771,6 +952,18 @@ impl Supervisor {
             Phase::Waiting => Command::default(),
             Phase::Nominal => {
                 self.phase = Phase::Nominal;
+                if self.quad_landing_step(time_us, state, measured, ev) {
+                    Command::OFF
+                } else {
+                    self.nominal(state)
+                }
+            }
+            Phase::Degraded(mut g) => {
+                if !g.stopped {
+                    g.stopped = true;
+                    self.quad.stop(state);
+                }
+                self.phase = Phase::Degraded(g);
                 if self.quad_landing_step(time_us, state, measured, ev) {
                     Command::OFF
                 } else {
@@ -1108,8 +1301,9 @@ impl Supervisor {
         };
         let u = self.vehicle.weight_n() * fraction;
         let cmd = match &self.phase {
-            Phase::Nominal if self.cfg.nominal == NominalRole::Fly => {
-                let q = invert_quad(&self.vehicle, u, &Vector3::zeros());
+            Phase::Nominal | Phase::Degraded(_) if self.cfg.nominal == NominalRole::Fly => {
+                let e = self.quad.effectiveness();
+                let q = invert_quad_effective(&self.vehicle, u, &Vector3::zeros(), &e);
                 Command {
                     speeds: q.speeds,
                     armed: true,
@@ -1145,7 +1339,7 @@ impl Supervisor {
     pub fn land_now(&mut self) -> LandNow {
         match &mut self.phase {
             Phase::Nominal if self.cfg.nominal == NominalRole::Monitor => LandNow::Monitoring,
-            Phase::Nominal => {
+            Phase::Nominal | Phase::Degraded(_) => {
                 if self.quad_landing.is_none() {
                     self.quad_landing = Some(QuadLanding::default());
                 }
@@ -1165,7 +1359,15 @@ impl Supervisor {
 
     /// Whether an operator's landing is under way in NOMINAL.
     pub fn quad_landing(&self) -> bool {
-        self.quad_landing.is_some() && self.mode() == Mode::Nominal
+        self.quad_landing.is_some() && matches!(self.mode(), Mode::Nominal | Mode::Degraded)
+    }
+
+    /// DEGRADED: the damaged motor and its estimated effectiveness k̂.
+    pub fn effectiveness(&self) -> Option<(Motor, f64)> {
+        match &self.phase {
+            Phase::Degraded(g) => Some((g.motor, g.estimate.k())),
+            _ => None,
+        }
     }
 
     /// One NOMINAL step of the operator's landing, if there is one: moves the target; true once
@@ -1301,6 +1503,7 @@ impl Supervisor {
             return false;
         }
         self.detector = Detector::new(detector, &self.vehicle);
+        self.partial = detector.partial;
         self.telemetry = self.detector.telemetry();
         true
     }

@@ -65,6 +65,8 @@ pub fn injection(unit: f32, kind: f32, instance: f32, mask: f32) -> Result<Injec
         0.0 => FailureKind::Ok,
         1.0 => FailureKind::Off,
         4.0 => FailureKind::Prop,
+        // FAILURE_TYPE_SLOW: a damaged propeller, the fraction it keeps set by SIM_PARTIAL_K.
+        5.0 => FailureKind::Partial,
         _ => return Err(Denied::Type),
     };
     let bits: u8 = if instance.is_nan() {

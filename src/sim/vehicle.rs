@@ -100,6 +100,9 @@ pub enum FailureKind {
     Prop,
     /// Cleared (FAILURE_TYPE_OK).
     Ok,
+    /// A damaged propeller (FAILURE_TYPE_SLOW): it keeps the vehicle's partial fraction of its
+    /// thrust (`SimVehicle::set_partial_fraction`, the SITL's SIM_PARTIAL_K), issue 10.
+    Partial,
 }
 
 impl FailureKind {
@@ -107,7 +110,7 @@ impl FailureKind {
         match self {
             FailureKind::Off => MotorHealth::Off,
             FailureKind::Prop => MotorHealth::PropLost,
-            FailureKind::Ok => MotorHealth::Ok,
+            FailureKind::Ok | FailureKind::Partial => MotorHealth::Ok,
         }
     }
     pub fn name(self) -> &'static str {
@@ -115,6 +118,7 @@ impl FailureKind {
             FailureKind::Off => "off",
             FailureKind::Prop => "propeller lost",
             FailureKind::Ok => "ok",
+            FailureKind::Partial => "propeller damaged",
         }
     }
 }
@@ -260,7 +264,13 @@ pub struct SimVehicle {
     esc_reading: Option<EscReading>,
     /// The IMU samples the vehicle sends (HIGHRES_IMU), when the plant has one.
     imu: Option<crate::sim::imu::Imu>,
+    /// What a propeller damaged by `FailureKind::Partial` keeps of its thrust.
+    partial_fraction: f64,
 }
+
+/// A damaged propeller keeps this much of its thrust unless told otherwise (SIM_PARTIAL_K): the
+/// middle of config/campaign-partial.toml's 30-50 %.
+pub const DEFAULT_PARTIAL_FRACTION: f64 = 0.4;
 
 impl SimVehicle {
     pub fn new(s: &SitlScenario) -> Self {
@@ -287,6 +297,7 @@ impl SimVehicle {
         let seed = pm.seed;
         let measured = *plant.state();
         Self {
+            partial_fraction: DEFAULT_PARTIAL_FRACTION,
             estimator: pm
                 .estimate
                 .map(|m| Estimator::new(m, s.rates.plant_period_s(), seed)),
@@ -433,6 +444,11 @@ impl SimVehicle {
 
     fn set(&mut self, motor: Motor, kind: FailureKind, ev: &mut VehicleEvents) {
         self.plant.set_health(motor.index(), kind.health());
+        let k = match kind {
+            FailureKind::Partial => self.partial_fraction,
+            _ => 1.0,
+        };
+        self.plant.set_thrust_fraction(motor.index(), k);
         self.flags_changed = true;
         ev.push(VehicleEvent::Failure {
             motor,
@@ -458,6 +474,14 @@ impl SimVehicle {
     }
 
     // What a ground station may change while the vehicle flies (the SITL's parameters).
+
+    /// The fraction of its thrust a propeller damaged from now on keeps (FailureKind::Partial),
+    /// within [0, 1]; non-finite values are ignored.
+    pub fn set_partial_fraction(&mut self, k: f64) {
+        if k.is_finite() {
+            self.partial_fraction = k.clamp(0.0, 1.0);
+        }
+    }
 
     /// Turn the failure schedule off (the failures not yet due are held back) or on again (those
     /// that fell due meanwhile never happen).

@@ -250,8 +250,9 @@ def test_the_sitl_parameters_script_the_vehicle(rig):
     gcs.listeners.append(lambda m, c: names.append(m.param_id)
                          if m.get_type() == "PARAM_VALUE" and c == bm.SITL else None)
     gcs.send(bm.SITL, gcs.mav.param_request_list_encode(1, bm.SITL))
-    gcs.wait_for(lambda: len(names) >= 4, 3, "the sitl's parameters")
-    assert sorted(names) == ["SIM_FAIL_SCHED", "SIM_NOISE", "SIM_WIND_DIR", "SIM_WIND_SPD"]
+    gcs.wait_for(lambda: len(names) >= 5, 3, "the sitl's parameters")
+    assert sorted(names) == ["SIM_FAIL_SCHED", "SIM_NOISE", "SIM_PARTIAL_K", "SIM_WIND_DIR",
+                             "SIM_WIND_SPD"]
     assert gcs.t < 3.0, "in time to hold the failure back"
     wait = param_value(gcs, "SIM_FAIL_SCHED", comp=bm.SITL)
     gcs.send(bm.SITL, gcs.mav.param_set_encode(1, bm.SITL, b"SIM_FAIL_SCHED", 0,

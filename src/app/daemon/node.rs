@@ -956,7 +956,8 @@ impl Node {
                     }
                     Apply::OnGround => {
                         self.prm.ground = true;
-                        matches!(mode, Mode::Nominal | Mode::Emergency).then_some("once landed")
+                        matches!(mode, Mode::Nominal | Mode::Degraded | Mode::Emergency)
+                            .then_some("once landed")
                     }
                 };
                 tracing::info!(
@@ -1364,6 +1365,39 @@ impl Node {
                         out.push(g, named_float(at, "detect_s", at as f64 * 1e-6));
                     }
                 }
+                Event::Degraded {
+                    detection,
+                    effectiveness,
+                } => {
+                    let n = self.channels.number(detection.motor);
+                    // Within STATUSTEXT's 50 characters.
+                    let s = format!(
+                        "motor {n} damaged, {:.0}% thrust: quad landing",
+                        effectiveness * 100.0
+                    );
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
+                    let by = format!("motor {n} detected by {}", detection.cause.name());
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
+                    out.push(g, named_float(t, "k_hat", effectiveness));
+                    if self.report.detection.is_none() {
+                        let at = self.clock.vehicle_us(detection.time_us);
+                        self.report.detection = Some((detection.motor, at));
+                        out.push(g, named_float(at, "detect_s", at as f64 * 1e-6));
+                    }
+                }
+                Event::Escalated {
+                    motor,
+                    effectiveness,
+                    why,
+                } => {
+                    let n = self.channels.number(motor);
+                    let s = format!(
+                        "motor {n} beyond quad ({}, {:.0}%): birotor",
+                        why.name(),
+                        effectiveness * 100.0
+                    );
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
+                }
                 Event::Plan { landing } => {
                     self.report.landing = Some(landing);
                     out.push(g, named_float(t, "land_n", landing.x));
@@ -1451,7 +1485,10 @@ impl Node {
         let Some(accepted) = self.accepted_at else {
             return;
         };
-        if !matches!(self.sup.mode(), Mode::Nominal | Mode::Emergency) {
+        if !matches!(
+            self.sup.mode(),
+            Mode::Nominal | Mode::Degraded | Mode::Emergency
+        ) {
             return;
         }
         let stale_s = now.saturating_duration_since(accepted).as_secs_f64();
@@ -1492,6 +1529,8 @@ impl Node {
             _ if self.sup.stale_rung() != StaleRung::Fresh => MavState::MAV_STATE_CRITICAL,
             Mode::Waiting | Mode::Landed => MavState::MAV_STATE_STANDBY,
             Mode::Nominal => MavState::MAV_STATE_ACTIVE,
+            // A damaged propeller: still flying as a quadrotor, landing (issue 10).
+            Mode::Degraded => MavState::MAV_STATE_CRITICAL,
             Mode::Emergency => MavState::MAV_STATE_EMERGENCY,
             Mode::Terminated => MavState::MAV_STATE_FLIGHT_TERMINATION,
         };

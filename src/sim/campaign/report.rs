@@ -102,6 +102,24 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
             .map(|x| format!("{x:.2} m"))
             .unwrap_or("—".into())
     );
+    let partial = rows
+        .iter()
+        .filter(|r| r.inputs.kind.name() == "partial")
+        .count();
+    if s.degraded > 0 || partial > 0 {
+        // Issue 10: partial failures reported separately.
+        let esc: usize = s.escalated.iter().map(|(_, n)| n).sum();
+        let _ = writeln!(
+            m,
+            "\n## Partial failures (DEGRADED)\n\n| figure | runs |\n|---|---|\n\
+             | partial failures flown | {partial} |\n| judged damaged: DEGRADED | {} |\n\
+             | of which landed as a quadrotor | {} |\n| of which escalated to birotor | {esc} |",
+            s.degraded, s.degraded_landed
+        );
+        for (w, n) in &s.escalated {
+            let _ = writeln!(m, "| escalated for {w} | {n} |");
+        }
+    }
     let _ = writeln!(
         m,
         "\n## By failure kind and motor\n\n| group | runs | landed | rate |\n|---|---|---|---|"

@@ -90,6 +90,13 @@ pub struct RunResult {
     /// Recovery handed over to the law: tilt then, and vehicle time from the detection.
     pub handover_tilt_deg: Option<f64>,
     pub handover_s: Option<f64>,
+    /// The detection was judged a damaged propeller: DEGRADED, a quadrotor (issue 10).
+    #[serde(default)]
+    pub degraded: bool,
+    /// Why DEGRADED escalated to the birotor emergency ("effectiveness", "tilt", "failure");
+    /// "" if it did not (or never was DEGRADED).
+    #[serde(default)]
+    pub escalation: String,
 }
 
 /// The simulated ESC telemetry of a spec (exact at the control rate on the ideal plant).
@@ -197,6 +204,8 @@ pub fn fly_traced(
     let mut termination = String::new();
     let mut fallback_rung = 0u64;
     let mut handover: Option<(f64, u64)> = None;
+    let mut degraded = false;
+    let mut escalation = String::new();
     let mut max_tilt = 0.0f64;
     let mut max_alt = f64::NEG_INFINITY;
     let mut max_dist = 0.0f64;
@@ -236,6 +245,18 @@ pub fn fly_traced(
                         } else {
                             false_alarm = true;
                         }
+                    }
+                    Event::Degraded { detection, .. } => {
+                        degraded = true;
+                        let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
+                        if right {
+                            detection_us.get_or_insert(detection.time_us.max(known_us));
+                        } else {
+                            false_alarm = true;
+                        }
+                    }
+                    Event::Escalated { why, .. } => {
+                        escalation = why.name().to_string();
                     }
                     Event::Plan { landing } => {
                         plan.get_or_insert(*landing);
@@ -396,5 +417,7 @@ pub fn fly_traced(
             (Some((_, t)), Some(d)) => Some(t.saturating_sub(d) as f64 * 1e-6),
             _ => None,
         },
+        degraded,
+        escalation,
     }
 }

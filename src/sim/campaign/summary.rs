@@ -75,6 +75,15 @@ pub struct Summary {
     pub terminated_by_tilt: usize,
     /// Per failure kind: runs and landed.
     pub by_kind: Vec<(String, usize, usize)>,
+    /// Partial failures (issue 10): runs judged a damaged propeller (DEGRADED)...
+    #[serde(default)]
+    pub degraded: usize,
+    /// ...of which landed as a quadrotor (never escalated)...
+    #[serde(default)]
+    pub degraded_landed: usize,
+    /// ...and escalated to the birotor emergency, by reason.
+    #[serde(default)]
+    pub escalated: Vec<(String, usize)>,
     /// Vehicle time flown, in all.
     pub vehicle_s: f64,
     pub wall_s: f64,
@@ -141,6 +150,31 @@ pub fn summarise(
             .reduce(f64::max),
         terminated_by_tilt: rows.iter().filter(|r| r.result.terminated_by_tilt).count(),
         by_kind,
+        degraded: rows.iter().filter(|r| r.result.degraded).count(),
+        degraded_landed: rows
+            .iter()
+            .filter(|r| {
+                r.result.degraded
+                    && r.result.escalation.is_empty()
+                    && r.result.outcome == Outcome::Landed
+            })
+            .count(),
+        escalated: {
+            let mut why: Vec<String> = rows
+                .iter()
+                .filter(|r| r.result.degraded && !r.result.escalation.is_empty())
+                .map(|r| r.result.escalation.clone())
+                .collect();
+            why.sort();
+            let mut out: Vec<(String, usize)> = Vec::new();
+            for w in why {
+                match out.last_mut() {
+                    Some((k, n)) if *k == w => *n += 1,
+                    _ => out.push((w, 1)),
+                }
+            }
+            out
+        },
         vehicle_s: rows.iter().map(|r| r.result.flight_s).sum(),
         wall_s,
         runs_per_s: if wall_s > 0.0 { n as f64 / wall_s } else { 0.0 },

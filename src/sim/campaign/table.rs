@@ -151,6 +151,8 @@ fn none_result() -> RunResult {
         fallback_rung: 0,
         handover_tilt_deg: None,
         handover_s: None,
+        degraded: false,
+        escalation: String::new(),
     }
 }
 

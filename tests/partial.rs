@@ -1,0 +1,135 @@
+//! Partial failures (issue 10): a damaged propeller that keeps 40 % of its thrust, struck in
+//! hover and while moving, ends DEGRADED (a quadrotor) and landed; a full loss is judged and
+//! flown exactly as with the partial path off (same detection time, same flight).
+use birotor::flight::supervisor::Mode;
+use birotor::sim::campaign::run::{fly, Outcome, RunResult};
+use birotor::sim::campaign::sample::{sample, RunInputs};
+use birotor::sim::campaign::spec::{FailKind, Spec};
+use birotor::sim::mismatch::Factors;
+use std::path::Path;
+
+fn spec(file: &str) -> Spec {
+    Spec::load(Path::new(file), &[]).unwrap_or_else(|e| panic!("{file}: {e}"))
+}
+
+const NOMINAL: Factors = Factors {
+    mass: 1.0,
+    inertia: 1.0,
+    thrust: 1.0,
+    torque: 1.0,
+    arm: 1.0,
+    translational_drag: 1.0,
+    rotational_drag: 1.0,
+};
+
+/// A run of `spec` with motor `motor` failing `kind`: hovering at 10 m, or 3 s into a 20 m
+/// flight north (at the quad's 3 m/s cruise by then).
+fn inputs(spec: &Spec, motor: u8, kind: FailKind, k: f64, moving: bool) -> RunInputs {
+    let mut i = sample(spec, 1, u64::from(motor));
+    i.start_m = [0.0, 0.0, -10.0];
+    i.heading_deg = 0.0;
+    i.setpoint_m = if moving {
+        [20.0, 0.0, -10.0]
+    } else {
+        [0.0, 0.0, -10.0]
+    };
+    i.failure_after_s = if moving { 3.0 } else { 1.0 };
+    i.motor = motor;
+    i.kind = kind;
+    i.thrust_fraction = k;
+    i.wind_m_s = 1.0;
+    i.gust_m_s = 0.0;
+    i.latency_s = 0.01;
+    i.mismatch = NOMINAL;
+    i
+}
+
+#[test]
+fn degraded_is_mode_5_and_critical() {
+    assert_eq!(Mode::Degraded.number(), 5);
+    assert_eq!(Mode::from_number(5), Some(Mode::Degraded));
+    assert!(Mode::ALL.contains(&Mode::Degraded));
+    assert_eq!(Mode::Degraded.name(), "DEGRADED");
+}
+
+#[test]
+fn a_40_percent_partial_in_hover_and_moving_ends_degraded_and_landed() {
+    let s = spec("config/campaign-partial.toml");
+    for moving in [false, true] {
+        for motor in 1..=4 {
+            let r = fly(&s, &inputs(&s, motor, FailKind::Partial, 0.4, moving));
+            let what = format!("motor {motor}, moving {moving}: {r:?}");
+            assert!(r.degraded, "not DEGRADED: {what}");
+            assert_eq!(r.escalation, "", "escalated: {what}");
+            assert_eq!(r.outcome, Outcome::Landed, "{what}");
+            assert!(r.detected && !r.false_alarm, "{what}");
+            // The motion cue sees 60 % of a full loss's 19 rad/s² within a few tens of ms.
+            let d = r.detection_latency_ms.expect("detected");
+            assert!(d < 100.0, "{what}");
+            // A quadrotor's landing where it is: the braking from 3 m/s at the quad's 2 m/s²
+            // is 2.3 m; the hold, 1 m of wind drift at most.
+            let limit = if moving { 4.0 } else { 1.0 };
+            assert!(r.max_distance_m.expect("failed") < limit, "{what}");
+            // It stays a quadrotor within its own 30° limit (plus the failure's transient).
+            assert!(r.max_tilt_deg.expect("failed") < 40.0, "{what}");
+            assert!(r.touchdown_speed_m_s.expect("landed") < 1.0, "{what}");
+        }
+    }
+}
+
+/// The same run with the `[partial]` section removed from the detector file.
+fn without_partial(s: &Spec) -> Spec {
+    let mut s = s.clone();
+    assert!(
+        s.controller.detector.partial.is_some(),
+        "shipped with [partial]"
+    );
+    s.controller.detector.partial = None;
+    s
+}
+
+fn same(a: &RunResult, b: &RunResult, what: &str) {
+    assert!(
+        !a.degraded && !b.degraded,
+        "a full loss judged damaged: {what}"
+    );
+    assert_eq!(a.detection_latency_ms, b.detection_latency_ms, "{what}");
+    assert_eq!(a, b, "{what}");
+}
+
+#[test]
+fn a_full_loss_is_not_delayed_by_the_partial_path() {
+    let s = spec("config/campaign.toml");
+    let off = without_partial(&s);
+    for kind in [FailKind::Off, FailKind::Prop] {
+        for moving in [false, true] {
+            for motor in 1..=4 {
+                let i = inputs(&s, motor, kind, 0.0, moving);
+                let what = format!("{kind:?} motor {motor} moving {moving}");
+                let (a, b) = (fly(&s, &i), fly(&off, &i));
+                assert!(a.detected, "{what}");
+                same(&a, &b, &what);
+            }
+        }
+    }
+    // And sampled runs of the campaign (seed 3; the campaigns are judged on 424242 and 777),
+    // on both vehicles: every one flies exactly as without the partial path.
+    for file in ["config/campaign.toml", "config/campaign-x450.toml"] {
+        let s = spec(file);
+        let off = without_partial(&s);
+        for k in 0..24 {
+            let i = sample(&s, 3, k);
+            let (a, b) = (fly(&s, &i), fly(&off, &i));
+            same(&a, &b, &format!("{file} run {k}"));
+        }
+    }
+}
+
+#[test]
+fn below_the_flyable_floor_it_is_the_birotor_emergency() {
+    // 10 % left: below 1.25 × the Pelican's 19.3 % hover fraction, the quadrotor cannot fly it.
+    let s = spec("config/campaign-partial.toml");
+    let r = fly(&s, &inputs(&s, 2, FailKind::Partial, 0.1, false));
+    assert!(r.detected && !r.degraded, "{r:?}");
+    assert_eq!(r.outcome, Outcome::Landed, "{r:?}");
+}
