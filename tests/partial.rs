@@ -133,3 +133,47 @@ fn below_the_flyable_floor_it_is_the_birotor_emergency() {
     assert!(r.detected && !r.degraded, "{r:?}");
     assert_eq!(r.outcome, Outcome::Landed, "{r:?}");
 }
+
+#[test]
+fn the_slower_path_names_a_damaged_propeller_no_full_loss_cue_sees() {
+    use birotor::flight::detector::{Cause, Detector, DetectorConfig, EscSample};
+    use birotor::flight::vehicle::Vehicle;
+    let v: Vehicle = birotor::config::load(Path::new("config/pelican.toml")).expect("pelican");
+    let cfg: DetectorConfig =
+        birotor::config::load(Path::new("config/detector.toml")).expect("detector.toml");
+    let persistence = cfg.partial.expect("[partial]").cue_persistence_s;
+    let hover = (v.weight_n() / (4.0 * v.thrust_coefficient_n_s2)).sqrt();
+    let i0 = v.esc.no_load_current_a;
+    let load = v.expected_current_a(hover) - i0;
+    // ESC samples at 100 Hz for 2 s of hover: motor 2 draws `fraction` of its load.
+    let run = |fraction: f64| {
+        let mut det = Detector::new(&cfg, &v);
+        let cmd = [hover; 4];
+        for k in 1..=200u64 {
+            let mut current = [i0 + 0.9 * load; 4];
+            current[1] = i0 + fraction * load;
+            let s = EscSample {
+                time_us: k * 10_000,
+                speed_rad_s: [hover; 4],
+                current_a: current,
+            };
+            if let Some(d) = det.update(&cmd, &s) {
+                return Some((d, k * 10_000));
+            }
+        }
+        None
+    };
+    // 45 % of the load (of the thrust): named after the persistence, as damaged.
+    let (d, t) = run(0.45).expect("named");
+    assert_eq!((d.motor.number(), d.cause), (2, Cause::Damaged));
+    let after = t as f64 * 1e-6 - 0.01;
+    assert!(
+        after >= persistence && after <= persistence + 0.02,
+        "{after}"
+    );
+    // A healthy motor 10 % below the model's current (the campaign's torque mismatch): nothing.
+    assert!(run(0.9).is_none());
+    // A lost propeller's no-load current is the current cue's, a full loss.
+    let (d, _) = run(0.0).expect("named");
+    assert_eq!(d.cause, Cause::CurrentCollapse);
+}

@@ -54,6 +54,9 @@ pub enum Cause {
     CurrentCollapse,
     /// The vehicle's rotation shows the motor's full-loss signature.
     Motion,
+    /// The ESC shows a damaged propeller (turning at speed, a fraction of its load current) for
+    /// `[partial]`'s persistence: a partial failure no full-loss cue saw (issue 10).
+    Damaged,
 }
 
 impl Cause {
@@ -63,6 +66,7 @@ impl Cause {
             Cause::RpmCollapse => "rpm",
             Cause::CurrentCollapse => "current",
             Cause::Motion => "motion",
+            Cause::Damaged => "damaged",
         }
     }
 }
@@ -260,6 +264,8 @@ struct Watch {
     flag: Persist,
     rpm: Persist,
     current: Persist,
+    /// The ESC evidence in `[partial]`'s damaged band.
+    damaged: Persist,
     failed: Option<Detection>,
     reported: bool,
     /// The other kind of cue agreed with `failed`.
@@ -271,6 +277,7 @@ impl Watch {
         self.flag = Persist::default();
         self.rpm = Persist::default();
         self.current = Persist::default();
+        self.damaged = Persist::default();
     }
 
     fn suspect(&self) -> Option<Cause> {
@@ -628,6 +635,16 @@ impl Detector {
                 fired[i] = Some(Cause::RpmCollapse);
             } else if m.current.update(current_low, t, self.current_us) {
                 fired[i] = Some(Cause::CurrentCollapse);
+            } else if let Some(p) = &self.cfg.partial {
+                // The slower path: a damaged propeller the quadrotor compensates so well that
+                // no full-loss cue fires (15 s undetected in one run of 10,000 without it).
+                let band = p
+                    .judge(&self.vehicle, self.evidence[i].as_ref(), t)
+                    .is_some();
+                let need = micros(p.cue_persistence_s);
+                if m.damaged.update(band, t, need) {
+                    fired[i] = Some(Cause::Damaged);
+                }
             }
         }
         for (i, f) in fired.into_iter().enumerate() {

@@ -812,7 +812,10 @@ impl Supervisor {
     /// while this supervisor flies the quadrotor itself.
     fn judge_partial(&self, d: &Detection) -> Option<f64> {
         let p = self.partial.as_ref()?;
-        let cue = matches!(d.cause, Cause::Motion | Cause::CurrentCollapse);
+        let cue = matches!(
+            d.cause,
+            Cause::Motion | Cause::CurrentCollapse | Cause::Damaged
+        );
         if !cue || self.cfg.nominal != NominalRole::Fly {
             return None;
         }

@@ -39,6 +39,9 @@ pub struct PartialConfig {
     pub max_sample_age_s: f64,
     /// Flyable as a quadrotor if the fraction left is at least this times the hover fraction.
     pub flyable_margin: f64,
+    /// The ESC evidence in the damaged band this long, with no full-loss cue: a detection of its
+    /// own (`Cause::Damaged`), the slower path (s).
+    pub cue_persistence_s: f64,
     /// Time constant of the estimate's exponential forgetting (s).
     pub forgetting_time_s: f64,
     /// One ESC load fraction's standard deviation besides the noise (as a fraction of thrust).
@@ -71,6 +74,7 @@ impl Validate for PartialConfig {
         if self.flyable_margin < 1.0 {
             return Err(KeyError::new("flyable_margin", "must be at least 1"));
         }
+        crate::config::positive_duration("cue_persistence_s", self.cue_persistence_s)?;
         crate::config::positive_duration("forgetting_time_s", self.forgetting_time_s)?;
         positive("current_sigma", self.current_sigma)?;
         positive("motion_sigma_rad_s2", self.motion_sigma_rad_s2)?;
