@@ -31,6 +31,7 @@ const SHIPPED: &[(&str, &str)] = &[
     ("campaign.toml", "campaign"),
     ("campaign-ideal.toml", "campaign"),
     ("campaign-nominal.toml", "campaign"),
+    ("campaign-partial.toml", "campaign"),
     ("campaign-no-esc.toml", "campaign"),
     ("case-study-x.toml", "scenario"),
     ("hover-x450.toml", "scenario"),

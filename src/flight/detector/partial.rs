@@ -289,9 +289,11 @@ mod tests {
         }
         assert!(e.k() < 0.05, "{}", e.k());
         let at = escalated_at.expect("escalated");
-        // Within a few samples of evidence plus the persistence.
+        // The prior (one ESC sample, weight 1/0.05² = 400, θ = 0.6) against motion samples of
+        // weight (19/3)² = 40 each at θ = 1: θ passes 1 − 0.24 after 7 samples (70 ms); then
+        // the persistence. Within 10 samples and the persistence.
         assert!(
-            at <= 10_000 * 5 + (c.escalate_persistence_s * 1e6) as u64,
+            at <= 10_000 * 10 + (c.escalate_persistence_s * 1e6) as u64,
             "{at}"
         );
         // A steady 40 % is held.
