@@ -16,6 +16,7 @@
 //! cue naming another motor is still reported, as any further failure is.
 pub mod imu;
 pub mod motion;
+pub mod partial;
 
 use super::motor::Motor;
 use super::vehicle::Vehicle;
@@ -24,6 +25,7 @@ use imu::ImuCue;
 pub use imu::{ImuCueConfig, ImuSample};
 use motion::{MotionCue, MotionCueConfig};
 use nalgebra::Vector3;
+use partial::{EscEvidence, PartialConfig};
 use serde::{Deserialize, Serialize};
 
 /// One ESC_STATUS (or ESC_TELEMETRY_1_TO_4): measured speed and current per motor.
@@ -52,6 +54,9 @@ pub enum Cause {
     CurrentCollapse,
     /// The vehicle's rotation shows the motor's full-loss signature.
     Motion,
+    /// The ESC shows a damaged propeller (turning at speed, a fraction of its load current) for
+    /// `[partial]`'s persistence: a partial failure no full-loss cue saw (issue 10).
+    Damaged,
 }
 
 impl Cause {
@@ -61,6 +66,7 @@ impl Cause {
             Cause::RpmCollapse => "rpm",
             Cause::CurrentCollapse => "current",
             Cause::Motion => "motion",
+            Cause::Damaged => "damaged",
         }
     }
 }
@@ -169,6 +175,10 @@ pub struct DetectorConfig {
     /// The motion cue at the IMU's rate (needs `motion`); absent: the state rate only.
     #[serde(default)]
     pub imu: Option<ImuCueConfig>,
+    /// The partial-failure judgement and effectiveness estimate (issue 10); absent: every
+    /// detection is a full loss.
+    #[serde(default)]
+    pub partial: Option<PartialConfig>,
 }
 
 fn fraction(key: &str, v: f64) -> Result<(), KeyError> {
@@ -199,6 +209,9 @@ impl Validate for DetectorConfig {
         )?;
         if let Some(m) = &self.motion {
             m.validate().map_err(|e| e.within("motion"))?;
+        }
+        if let Some(p) = &self.partial {
+            p.validate().map_err(|e| e.within("partial"))?;
         }
         if let Some(m) = &self.imu {
             m.validate().map_err(|e| e.within("imu"))?;
@@ -251,6 +264,8 @@ struct Watch {
     flag: Persist,
     rpm: Persist,
     current: Persist,
+    /// The ESC evidence in `[partial]`'s damaged band.
+    damaged: Persist,
     failed: Option<Detection>,
     reported: bool,
     /// The other kind of cue agreed with `failed`.
@@ -262,6 +277,7 @@ impl Watch {
         self.flag = Persist::default();
         self.rpm = Persist::default();
         self.current = Persist::default();
+        self.damaged = Persist::default();
     }
 
     fn suspect(&self) -> Option<Cause> {
@@ -300,6 +316,8 @@ pub struct Detector {
     imu: Option<ImuCue>,
     /// The last state time the motion cue was stepped at.
     last_motion_us: u64,
+    /// Each motor's newest valid ESC sample against a healthy motor (the partial judgement's).
+    evidence: [Option<EscEvidence>; 4],
 }
 
 impl Detector {
@@ -332,7 +350,13 @@ impl Detector {
                 _ => None,
             },
             last_motion_us: 0,
+            evidence: [None; 4],
         }
+    }
+
+    /// Motor index `i`'s newest ESC sample against a healthy motor, if judged.
+    pub fn evidence(&self, i: usize) -> Option<&EscEvidence> {
+        self.evidence.get(i).and_then(|e| e.as_ref())
     }
 
     /// The IMU-rate motion cue, if configured.
@@ -580,6 +604,18 @@ impl Detector {
                 None => w.clamp(0.0, cmd),
             };
             m.expected = Some(lagged);
+            {
+                // The load a propeller draws at the speed measured: a damaged one a fraction of
+                // it, a lost one none (a lagged command would mistake a fast spin-up for load).
+                let expected = lagged.min(cmd);
+                let load = self.vehicle.expected_current_a(w) - i0;
+                self.evidence[i] = (expected > 0.0 && load > 0.0).then(|| EscEvidence {
+                    time_us: t,
+                    speed_ratio: w / expected,
+                    load_fraction: (s.current_a[i] - i0) / load,
+                    load_a: load,
+                });
+            }
             if m.failed
                 .is_some_and(|d| d.cause != Cause::Motion || m.confirmed)
             {
@@ -599,6 +635,16 @@ impl Detector {
                 fired[i] = Some(Cause::RpmCollapse);
             } else if m.current.update(current_low, t, self.current_us) {
                 fired[i] = Some(Cause::CurrentCollapse);
+            } else if let Some(p) = &self.cfg.partial {
+                // The slower path: a damaged propeller the quadrotor compensates so well that
+                // no full-loss cue fires (15 s undetected in one run of 10,000 without it).
+                let band = p
+                    .judge(&self.vehicle, self.evidence[i].as_ref(), t)
+                    .is_some();
+                let need = micros(p.cue_persistence_s);
+                if m.damaged.update(band, t, need) {
+                    fired[i] = Some(Cause::Damaged);
+                }
             }
         }
         for (i, f) in fired.into_iter().enumerate() {
