@@ -662,9 +662,7 @@ impl Supervisor {
     /// motors change.
     pub fn on_imu(&mut self, s: &ImuSample) -> Events {
         let mut ev = Events::default();
-        if matches!(self.phase, Phase::Nominal | Phase::Degraded(_))
-            && self.cfg.nominal == NominalRole::Fly
-        {
+        if self.judges_imu() {
             if let Some(mut d) = self.detector.on_imu(s) {
                 let period_us = (self.period_s * 1e6).round() as u64;
                 if let Some(last) = self.last_time_us {
@@ -676,12 +674,19 @@ impl Supervisor {
         checked(ev)
     }
 
-    /// False once `on_imu` can have no effect for the rest of the flight: it judges nominal
-    /// flight only (in the flying role), and nominal flight, once left, never resumes. A simulator
-    /// may then stop making IMU samples (keep this in step with `on_imu`'s condition).
-    pub fn listens_to_imu(&self) -> bool {
-        matches!(self.phase, Phase::Waiting | Phase::Nominal)
+    /// The IMU cue judges the quadrotor this supervisor flies itself: nominal or degraded.
+    fn judges_imu(&self) -> bool {
+        matches!(self.phase, Phase::Nominal | Phase::Degraded(_))
             && self.cfg.nominal == NominalRole::Fly
+    }
+
+    /// False once `on_imu` can have no effect for the rest of the flight: it judges the
+    /// quadrotor's flight only (nominal or degraded, in the flying role), and that flight, once
+    /// left for the birotor or the ground, never resumes. A simulator may then stop making IMU
+    /// samples.
+    pub fn listens_to_imu(&self) -> bool {
+        (matches!(self.phase, Phase::Waiting) && self.cfg.nominal == NominalRole::Fly)
+            || self.judges_imu()
     }
 
     /// ESC_INFO arrived.
