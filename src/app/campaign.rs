@@ -251,13 +251,8 @@ fn print_summary(s: &Summary, out: &Path) {
         s.timeouts,
         s.flying
     );
-    if !s.terminations.is_empty() {
-        let why: Vec<String> = s
-            .terminations
-            .iter()
-            .map(|(k, n)| format!("{k} {n}"))
-            .collect();
-        say!("  terminated by cause: {}", why.join(", "));
+    if let Some(why) = s.terminations_line() {
+        say!("  terminated by cause: {why}");
     }
     say!(
         "  success {:.2} % (95 % Wilson {:.2}-{:.2} %)  missed {}  false alarms {}",

@@ -78,13 +78,8 @@ fn markdown(spec: &Spec, s: &Summary, rows: &[Row], worst: &[&Row]) -> String {
     ] {
         let _ = writeln!(m, "| {k} | {v} |");
     }
-    if !s.terminations.is_empty() {
-        let why: Vec<String> = s
-            .terminations
-            .iter()
-            .map(|(k, n)| format!("{k} {n}"))
-            .collect();
-        let _ = writeln!(m, "\nTerminated, by cause: {}.", why.join(", "));
+    if let Some(why) = s.terminations_line() {
+        let _ = writeln!(m, "\nTerminated, by cause: {why}.");
     }
     let _ = writeln!(m, "\n| figure | p50 / p95 / p99 / max |\n|---|---|");
     let _ = writeln!(m, "| landing error | {} |", pct(&s.landing_error_m, "m"));

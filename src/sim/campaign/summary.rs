@@ -95,6 +95,20 @@ pub struct Summary {
     pub jobs: usize,
 }
 
+impl Summary {
+    /// The terminations by cause as one line ("ceiling 12, fence 3"); None without any.
+    pub fn terminations_line(&self) -> Option<String> {
+        (!self.terminations.is_empty()).then(|| {
+            let why: Vec<String> = self
+                .terminations
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect();
+            why.join(", ")
+        })
+    }
+}
+
 pub fn summarise(
     spec: &str,
     seed: u64,
