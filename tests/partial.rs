@@ -12,16 +12,6 @@ fn spec(file: &str) -> Spec {
     Spec::load(Path::new(file), &[]).unwrap_or_else(|e| panic!("{file}: {e}"))
 }
 
-const NOMINAL: Factors = Factors {
-    mass: 1.0,
-    inertia: 1.0,
-    thrust: 1.0,
-    torque: 1.0,
-    arm: 1.0,
-    translational_drag: 1.0,
-    rotational_drag: 1.0,
-};
-
 /// A run of `spec` with motor `motor` failing `kind`: hovering at 10 m, or 3 s into a 20 m
 /// flight north (at the quad's 3 m/s cruise by then).
 fn inputs(spec: &Spec, motor: u8, kind: FailKind, k: f64, moving: bool) -> RunInputs {
@@ -40,7 +30,7 @@ fn inputs(spec: &Spec, motor: u8, kind: FailKind, k: f64, moving: bool) -> RunIn
     i.wind_m_s = 1.0;
     i.gust_m_s = 0.0;
     i.latency_s = 0.01;
-    i.mismatch = NOMINAL;
+    i.mismatch = Factors::default();
     i
 }
 

@@ -1300,6 +1300,19 @@ impl Node {
         out.push(to, command_ack(command, MavResult::MAV_RESULT_UNSUPPORTED));
     }
 
+    /// The first detection of the flight: into the report, and to the ground station as
+    /// `detect_s` (vehicle time).
+    fn first_detection(&mut self, d: crate::flight::detector::Detection, out: &mut Outbox) {
+        if self.report.detection.is_none() {
+            let at = self.clock.vehicle_us(d.time_us);
+            self.report.detection = Some((d.motor, at));
+            out.push(
+                Dest::Link(LinkName::Gcs),
+                named_float(at, "detect_s", at as f64 * 1e-6),
+            );
+        }
+    }
+
     fn events(&mut self, ev: &Events, out: &mut Outbox) {
         if ev.dropped() > 0 {
             // The supervisor's capacity is proven enough (supervisor::MAX_EVENTS): a bug.
@@ -1359,11 +1372,7 @@ impl Node {
                         tracing::warn!("{s}");
                         out.push(g, status_text(MavSeverity::MAV_SEVERITY_WARNING, &s));
                     }
-                    if self.report.detection.is_none() {
-                        let at = self.clock.vehicle_us(detection.time_us);
-                        self.report.detection = Some((detection.motor, at));
-                        out.push(g, named_float(at, "detect_s", at as f64 * 1e-6));
-                    }
+                    self.first_detection(detection, out);
                 }
                 Event::Degraded {
                     detection,
@@ -1379,11 +1388,7 @@ impl Node {
                     let by = format!("motor {n} detected by {}", detection.cause.name());
                     out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
                     out.push(g, named_float(t, "k_hat", effectiveness));
-                    if self.report.detection.is_none() {
-                        let at = self.clock.vehicle_us(detection.time_us);
-                        self.report.detection = Some((detection.motor, at));
-                        out.push(g, named_float(at, "detect_s", at as f64 * 1e-6));
-                    }
+                    self.first_detection(detection, out);
                 }
                 Event::Escalated {
                     motor,
