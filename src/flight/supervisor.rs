@@ -370,7 +370,10 @@ pub struct FlightConfig {
 enum Phase {
     Waiting,
     Nominal,
-    Emergency(Emergency),
+    /// Boxed: the control step takes the phase out and puts it back every period, and the
+    /// birotor state is kilobytes (laws, recovery, plan): moved by value, its copies were 3 % of
+    /// a realistic flight.
+    Emergency(Box<Emergency>),
     Landed,
     Terminated,
     Degraded(Degraded),
@@ -816,7 +819,7 @@ impl Supervisor {
             stage,
             safety: None,
         };
-        self.enter(Phase::Emergency(e), ev);
+        self.enter(Phase::Emergency(Box::new(e)), ev);
     }
 
     /// A damaged propeller the quadrotor can fly on? The fraction of thrust left, judged on the
@@ -1051,7 +1054,7 @@ impl Supervisor {
             },
             safety: None,
         };
-        self.enter(Phase::Emergency(e), ev);
+        self.enter(Phase::Emergency(Box::new(e)), ev);
     }
 
     fn nominal(&mut self, state: &State) -> Command {
@@ -1108,7 +1111,7 @@ impl Supervisor {
     /// and the command. Pushes every event but the change of mode.
     fn emergency(
         &mut self,
-        mut e: Emergency,
+        mut e: Box<Emergency>,
         time_us: u64,
         state: &State,
         measured: Option<&State>,
