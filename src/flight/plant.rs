@@ -421,7 +421,7 @@ mod tests {
     use super::*;
 
     fn pelican() -> Vehicle {
-        crate::config::load(std::path::Path::new("config/pelican.toml")).expect("pelican")
+        Vehicle::pelican()
     }
 
     fn lag() -> MotorDynamics {

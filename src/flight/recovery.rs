@@ -486,11 +486,7 @@ mod tests {
     use nalgebra::UnitQuaternion;
 
     fn vehicle() -> Vehicle {
-        crate::config::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/config/pelican.toml"
-        )))
-        .expect("pelican.toml")
+        Vehicle::pelican()
     }
 
     /// `config/daemon.toml`'s recovery.

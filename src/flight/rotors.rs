@@ -350,11 +350,7 @@ mod allocation_tests {
     use super::*;
 
     fn vehicle() -> Vehicle {
-        crate::config::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/config/pelican.toml"
-        )))
-        .expect("pelican.toml")
+        Vehicle::pelican()
     }
 
     const LIMITS: CollectiveLimits = CollectiveLimits {

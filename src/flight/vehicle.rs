@@ -224,3 +224,15 @@ impl Validate for Vehicle {
         Ok(())
     }
 }
+
+#[cfg(test)]
+impl Vehicle {
+    /// `config/pelican.toml`: the unit tests' vehicle (one loader for all of them).
+    pub(crate) fn pelican() -> Self {
+        crate::config::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/pelican.toml"
+        )))
+        .expect("config/pelican.toml")
+    }
+}

@@ -86,11 +86,7 @@ mod tests {
     use crate::flight::geometry::{FrameKind, FrameSpec, MotorOrder};
 
     fn vehicle(order: MotorOrder) -> Vehicle {
-        let mut v: Vehicle = crate::config::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/config/pelican.toml"
-        )))
-        .expect("pelican.toml");
+        let mut v = Vehicle::pelican();
         v.frame = Some(FrameSpec {
             kind: Some(FrameKind::X),
             order: Some(order),

@@ -99,7 +99,7 @@ mod tests {
     use nalgebra::Vector3;
 
     fn pelican() -> Vehicle {
-        crate::config::load(std::path::Path::new("config/pelican.toml")).expect("pelican")
+        Vehicle::pelican()
     }
 
     #[test]

@@ -223,11 +223,7 @@ mod tests {
     use super::*;
 
     fn vehicle() -> Vehicle {
-        crate::config::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/config/pelican.toml"
-        )))
-        .expect("pelican.toml")
+        Vehicle::pelican()
     }
 
     fn cfg() -> PartialConfig {

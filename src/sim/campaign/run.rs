@@ -258,16 +258,8 @@ pub fn fly_traced(
         let mut on_events = |evs: &crate::flight::supervisor::Events, known_us: u64| {
             for e in evs.iter() {
                 match e {
-                    Event::Failure { detection, .. } => {
-                        let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
-                        if right {
-                            detection_us.get_or_insert(detection.time_us.max(known_us));
-                        } else {
-                            false_alarm = true;
-                        }
-                    }
-                    Event::Degraded { detection, .. } => {
-                        degraded = true;
+                    Event::Failure { detection, .. } | Event::Degraded { detection, .. } => {
+                        degraded |= matches!(e, Event::Degraded { .. });
                         let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
                         if right {
                             detection_us.get_or_insert(detection.time_us.max(known_us));
