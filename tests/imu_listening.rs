@@ -48,7 +48,7 @@ fn once_the_supervisor_stops_listening_imu_samples_change_nothing() {
             gyro: Vector3::new(5.0, -5.0, 30.0 + k as f64),
             accel: Vector3::new(20.0, -20.0, -40.0),
         };
-        assert!(sup.on_imu(&s).is_empty());
+        assert!(sup.on_imu(&s).1.is_empty());
         assert!(!sup.listens_to_imu());
         let (a, ea) = sup.step(t, &hover);
         let (b, eb) = deaf.step(t, &hover);

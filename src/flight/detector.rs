@@ -19,6 +19,7 @@ pub mod motion;
 pub mod partial;
 
 use super::motor::Motor;
+use super::state::State;
 use super::vehicle::Vehicle;
 use crate::config::{non_negative, positive, KeyError, Validate};
 use imu::ImuCue;
@@ -346,6 +347,9 @@ impl Detector {
                     Vector3::from(vehicle.inertia_kg_m2),
                     Vector3::from(vehicle.rotational_drag_n_m_s),
                     MotionCue::new(m, vehicle).columns(),
+                    vehicle.thrust_coefficient_n_s2 / vehicle.mass_kg,
+                    Vector3::from(vehicle.translational_drag_n_s_m) / vehicle.mass_kg,
+                    vehicle.gravity_m_s2,
                 )),
                 _ => None,
             },
@@ -426,6 +430,13 @@ impl Detector {
     /// A control step's measured body rates at vehicle time `time_us` (None: no measurement this
     /// period) and the command the motors execute from then on: the motion cue. Call once per
     /// control step while the motors are flown by these commands.
+    /// A measured state: the IMU cue's drag.
+    pub fn state(&mut self, time_us: u64, s: &State) {
+        if let Some(c) = self.imu.as_mut() {
+            c.state(time_us, &s.velocity, &s.attitude);
+        }
+    }
+
     pub fn motion(
         &mut self,
         time_us: u64,

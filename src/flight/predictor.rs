@@ -64,6 +64,14 @@ impl Predictor {
         self.history.get(self.next)
     }
 
+    /// The command just sent replaced by `command` (a change between control steps).
+    pub fn amend(&mut self, command: &[f64; 4]) {
+        let n = self.history.len();
+        if n > 0 {
+            self.history[(self.next + n - 1) % n] = *command;
+        }
+    }
+
     /// The command just sent.
     pub fn record(&mut self, command: &[f64; 4]) {
         if self.history.is_empty() {

@@ -660,21 +660,35 @@ impl Supervisor {
     }
 
     /// An IMU sample arrived (HIGHRES_IMU): the motion cue at the IMU's rate, while this
-    /// supervisor flies the quadrotor (as the state-rate cue). A detection is stamped with the
-    /// control step that acts on it (the next state's time), not the sample's: that is when the
-    /// motors change.
-    pub fn on_imu(&mut self, s: &ImuSample) -> Events {
+    /// supervisor flies the quadrotor (as the state-rate cue). A full loss named here is acted on
+    /// at once, between control steps: the answer is a command to send now (the failed motor and
+    /// its opposite off, the surviving pair on the command it had), which the next step's law
+    /// then supersedes. Waiting for that step cost the detection 2-12 ms.
+    pub fn on_imu(&mut self, s: &ImuSample) -> (Option<Command>, Events) {
         let mut ev = Events::default();
+        let mut now = None;
         if self.judges_imu() {
-            if let Some(mut d) = self.detector.on_imu(s) {
-                let period_us = (self.period_s * 1e6).round() as u64;
-                if let Some(last) = self.last_time_us {
-                    d.time_us = d.time_us.max(last + period_us);
-                }
+            if let Some(d) = self.detector.on_imu(s) {
+                let was = self.phase.mode();
                 self.on_failure(d, &mut ev);
+                if was != Mode::Emergency && self.phase.mode() == Mode::Emergency {
+                    now = Some(self.cut(d.motor));
+                }
             }
         }
-        checked(ev)
+        (now, checked(ev))
+    }
+
+    /// The failed motor and its opposite off at once, the other pair as it was: the command in
+    /// effect from now until the next control step (the delay compensation flies it too, and the
+    /// ESC cues judge the pair against it).
+    fn cut(&mut self, failed: Motor) -> Command {
+        let mut cmd = self.last;
+        cmd.speeds[failed.index()] = 0.0;
+        cmd.speeds[failed.opposite().index()] = 0.0;
+        self.predictor.amend(&cmd.speeds);
+        self.last = cmd;
+        cmd
     }
 
     /// The IMU cue judges the quadrotor this supervisor flies itself: nominal or degraded.
@@ -949,6 +963,9 @@ impl Supervisor {
             && (self.cfg.nominal == NominalRole::Fly || self.watching_outputs())
         {
             let cmd = self.executing(Some(time_us));
+            if let Some(m) = measured {
+                self.detector.state(time_us, m);
+            }
             let rates = measured.map(|m| &m.body_rates);
             if let Some(d) = self.detector.motion(time_us, rates, &cmd) {
                 self.on_failure(d, ev);

@@ -628,7 +628,12 @@ impl Node {
             return;
         };
         self.counters.imu_ok += 1;
-        let ev = self.sup.on_imu(&ImuSample { time_us: t, ..*s });
+        let (now, ev) = self.sup.on_imu(&ImuSample { time_us: t, ..*s });
+        // A full loss is acted on at once, between states. In lockstep the vehicle flies a
+        // period on the answer to its state, so there the next answer carries the cut.
+        if let Some(cmd) = now.filter(|c| c.send && !self.lockstep) {
+            self.actuate(self.vehicle_us, &cmd, out);
+        }
         self.events(&ev, out);
     }
 

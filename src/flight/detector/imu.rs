@@ -19,10 +19,19 @@
 //! than believed (instant at `fast_motor_factor = 0`); the drift grows with the predicted rotor
 //! acceleration (the mismatch of inertia, thrust and arm).
 //!
+//! The fast-motor hypothesis has a price: a stopped motor whose command was falling (a
+//! manoeuvre's start, or the quad's own limit cycle) looks, along its signature, like a healthy
+//! fast one following the command down. The accelerometer tells them apart: a differential
+//! command keeps the collective thrust, a stopped rotor takes its share with it. The thrust cue
+//! ([`ThrustCueConfig`]) runs a CUSUM on the body-z specific force against the same believed
+//! speeds' collective and the drag on a velocity carried on from the accelerometer between the
+//! states; once it has seen thrust lost, the gyro's leader is named at a fraction of its
+//! threshold if the runner-up is well behind.
+//!
 //! Pure: no clocks, the time comes with each sample.
 use crate::config::{positive, KeyError, Validate};
 use crate::flight::plant::{LagStep, MotorDynamics};
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// One IMU sample in the body frame (FRD): gyro (rad/s) and specific force (m/s², what an
@@ -68,6 +77,51 @@ pub struct ImuCueConfig {
     /// `adaptation_sigmas` standard errors of the estimate (never above `model_uncertainty`).
     pub min_model_uncertainty: f64,
     pub adaptation_sigmas: f64,
+    /// The accelerometer's loss of thrust (absent: gyro only).
+    #[serde(default)]
+    pub thrust: Option<ThrustCueConfig>,
+}
+
+/// The loss of thrust on the accelerometer's body z: what a stopped rotor and a healthy one
+/// commanded down fast cannot share (a differential command keeps the collective). It names no
+/// motor; it lets the gyro's leader be named at a fraction of its threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThrustCueConfig {
+    /// CUSUM drift (m/s²) on the specific force's residual against its recent level...
+    pub drift_m_s2: f64,
+    /// ...plus this fraction of the predicted collective's change from that level.
+    pub model_uncertainty: f64,
+    /// CUSUM threshold (m/s of unexplained lost velocity along body z).
+    pub threshold_m_s: f64,
+    /// The recent level: the residual's mean over this window (s)...
+    pub baseline_s: f64,
+    /// ...ending this long before the newest block (s), so that a failure's onset is not in it.
+    pub baseline_delay_s: f64,
+    /// With the thrust lost, the gyro's leader is named at this fraction of its threshold...
+    pub isolation_fraction: f64,
+    /// ...if the runner-up is below this fraction of the leader.
+    pub isolation_ratio: f64,
+    /// The drag's velocity: the accelerometer integrated between states, pulled toward the
+    /// estimate's velocity with this time constant (s; the estimate's noise is white).
+    pub velocity_time_constant_s: f64,
+}
+
+impl Validate for ThrustCueConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        positive("drift_m_s2", self.drift_m_s2)?;
+        crate::config::non_negative("model_uncertainty", self.model_uncertainty)?;
+        positive("threshold_m_s", self.threshold_m_s)?;
+        crate::config::positive_duration("baseline_s", self.baseline_s)?;
+        crate::config::duration("baseline_delay_s", self.baseline_delay_s)?;
+        crate::config::in_range("isolation_fraction", self.isolation_fraction, 0.0, 1.0)?;
+        crate::config::in_range("isolation_ratio", self.isolation_ratio, 0.0, 1.0)?;
+        crate::config::positive_duration(
+            "velocity_time_constant_s",
+            self.velocity_time_constant_s,
+        )?;
+        Ok(())
+    }
 }
 
 impl Validate for ImuCueConfig {
@@ -92,6 +146,9 @@ impl Validate for ImuCueConfig {
                 "must not exceed model_uncertainty",
             ));
         }
+        if let Some(t) = &self.thrust {
+            t.validate().map_err(|e| e.within("thrust"))?;
+        }
         Ok(())
     }
 }
@@ -110,9 +167,17 @@ struct Block {
     /// The measured rate change and the unscaled nominal prediction (for the estimate).
     measured: Vector3<f64>,
     raw: Vector3<f64>,
+    /// Specific force along body z, measured, and its rotor prediction per hypothesis (sums);
+    /// the samples that had an accelerometer reading.
+    force: f64,
+    collective: [f64; H],
+    forces: usize,
     time_us: f64,
     n: usize,
 }
+
+/// Blocks of residual specific force remembered for the thrust cue's baseline.
+const RECENT: usize = 64;
 
 /// A block's averages: time (µs), residual per hypothesis, nominal prediction, measured rate
 /// change, unscaled nominal prediction.
@@ -162,6 +227,22 @@ pub struct ImuCue {
     syy: Vector3<f64>,
     s1: f64,
     g: [f64; 4],
+    /// Collective specific force per unit Σω² (thrust coefficient / mass; m/s² per (rad/s)²).
+    specific_thrust: f64,
+    /// Per block (a ring, newest last): time (µs), measured body-z force minus the nominal
+    /// prediction, the nominal prediction.
+    recent: [(f64, f64, f64); RECENT],
+    recent_n: usize,
+    /// The thrust cue's statistic (m/s).
+    thrust_g: f64,
+    /// Translational drag over mass per NED axis (1/s) and gravity (m/s²).
+    drag_per_mass: Vector3<f64>,
+    gravity: f64,
+    /// The velocity (NED) the drag acts on: the newest state's attitude, and the velocity
+    /// propagated from the accelerometer, blended toward the states' (None before the first).
+    attitude: UnitQuaternion<f64>,
+    velocity: Option<(u64, Vector3<f64>)>,
+    last_state_us: Option<u64>,
     /// Samples whose time did not advance, and non-finite ones.
     pub(super) rejected: u64,
 }
@@ -178,6 +259,9 @@ impl ImuCue {
         inertia: Vector3<f64>,
         drag: Vector3<f64>,
         columns: [Vector3<f64>; 4],
+        specific_thrust: f64,
+        drag_per_mass: Vector3<f64>,
+        gravity: f64,
     ) -> Self {
         let f = cfg.fast_motor_factor;
         let fast = MotorDynamics {
@@ -214,6 +298,15 @@ impl ImuCue {
             syy: Vector3::zeros(),
             s1: 0.0,
             g: [0.0; 4],
+            specific_thrust,
+            recent: [(0.0, 0.0, 0.0); RECENT],
+            recent_n: 0,
+            thrust_g: 0.0,
+            drag_per_mass,
+            gravity,
+            attitude: UnitQuaternion::identity(),
+            velocity: None,
+            last_state_us: None,
             rejected: 0,
         }
     }
@@ -260,6 +353,53 @@ impl ImuCue {
 
     pub fn statistics(&self) -> [f64; 4] {
         self.g
+    }
+
+    /// The vehicle's state (an estimate): the drag it flies in, which the accelerometer reads
+    /// besides the thrust (descending at 1 m/s, the Pelican's 5 N·s/m is 4 m/s² along body z).
+    /// Held until the next state; the wind is unknown and goes into the thrust cue's baseline.
+    pub fn state(&mut self, time_us: u64, velocity: &Vector3<f64>, attitude: &UnitQuaternion<f64>) {
+        if !velocity.iter().all(|v| v.is_finite()) || !attitude.coords.iter().all(|v| v.is_finite())
+        {
+            return;
+        }
+        self.attitude = *attitude;
+        let Some(c) = self.cfg.thrust.as_ref() else {
+            return;
+        };
+        let since = self
+            .last_state_us
+            .map(|t| time_us.saturating_sub(t) as f64 * 1e-6);
+        self.last_state_us = Some(time_us);
+        self.velocity = Some(match (self.velocity, since) {
+            (Some((t, v)), Some(dt)) if dt > 0.0 && dt <= self.cfg.max_gap_s => {
+                let a = 1.0 - (-dt / c.velocity_time_constant_s).exp();
+                (t, v + (velocity - v) * a)
+            }
+            _ => (time_us, *velocity),
+        });
+    }
+
+    /// The drag's body-z specific force now (m/s²), the velocity carried on by `accel` over
+    /// [the last sample, `t_us`].
+    fn drag_z(&mut self, t_us: u64, accel: &Vector3<f64>) -> f64 {
+        let Some((t, v)) = self.velocity else {
+            return 0.0;
+        };
+        let dt = t_us.saturating_sub(t) as f64 * 1e-6;
+        let v = if dt > 0.0 && dt <= self.cfg.max_gap_s && accel.iter().all(|a| a.is_finite()) {
+            v + (self.attitude * accel + Vector3::new(0.0, 0.0, self.gravity)) * dt
+        } else {
+            v
+        };
+        self.velocity = Some((t_us.max(t), v));
+        let d = -self.drag_per_mass.component_mul(&v);
+        self.attitude.inverse_transform_vector(&d).z
+    }
+
+    /// The thrust cue's statistic (m/s; 0 without the cue).
+    pub fn thrust_statistic(&self) -> f64 {
+        self.thrust_g
     }
 
     pub fn threshold_rad_s(&self) -> f64 {
@@ -385,6 +525,8 @@ impl ImuCue {
         self.previous = None;
         self.raw = Vector3::zeros();
         self.g = [0.0; 4];
+        self.recent_n = 0;
+        self.thrust_g = 0.0;
     }
 
     /// One gyro sample; the index of a motor whose statistic crossed the threshold.
@@ -418,11 +560,18 @@ impl ImuCue {
         let b = t as i64;
         let shifts = [0, -spread, spread, 0];
         let mut rotors = [Vector3::zeros(); H];
+        let mut collective = [0.0; H];
+        let drag_z = if self.cfg.thrust.is_some() {
+            self.drag_z(t, &s.accel)
+        } else {
+            0.0
+        };
         for (h, shift) in shifts.into_iter().enumerate() {
             let mut w = self.speeds[h];
             let mean = self.advance(&mut w, a, b, shift, h == 3);
             self.speeds[h] = w;
             rotors[h] = self.rotor(&mean);
+            collective[h] = drag_z - self.specific_thrust * mean.iter().sum::<f64>();
         }
         if t - tp > gap_us {
             self.restart(t, s.gyro);
@@ -443,6 +592,13 @@ impl ImuCue {
         self.block.predicted += self.predicted[0];
         self.block.measured += measured;
         self.block.raw += self.raw;
+        if s.accel.z.is_finite() {
+            self.block.force += s.accel.z;
+            self.block.forces += 1;
+        }
+        for (c, p) in self.block.collective.iter_mut().zip(collective) {
+            *c += p;
+        }
         self.block.time_us += t as f64;
         self.block.n += 1;
         if self.block.n < self.cfg.average_samples {
@@ -455,6 +611,15 @@ impl ImuCue {
         let meas = b.measured / n;
         let raw = b.raw / n;
         let time = b.time_us / n;
+        let collective = b.collective.map(|c| c / n);
+        let thrust = if b.forces == b.n {
+            self.thrust_block(time, b.force / n, &collective)
+        } else {
+            // A block without the accelerometer: its cue starts again.
+            self.recent_n = 0;
+            self.thrust_g = 0.0;
+            None
+        };
         let (t0, avg0, pred0, meas0, raw0) = self.previous.replace((time, avg, pred, meas, raw))?;
         let span = (time - t0) * 1e-6;
         // Learn only while nothing looks like a failure.
@@ -463,7 +628,11 @@ impl ImuCue {
             self.adapt(span, &(meas - meas0), &(raw - raw0));
         }
         if t < self.judge_from_us {
+            self.thrust_g = 0.0;
             return None;
+        }
+        if let Some((x, drift)) = thrust {
+            self.thrust_g = (self.thrust_g + x - drift).max(0.0);
         }
         let mu = self.uncertainty();
         let w2 = self.speeds[0].map(|w| w * w);
@@ -490,7 +659,73 @@ impl ImuCue {
                 fired = Some(k);
             }
         }
-        fired
+        fired.or_else(|| self.isolated())
+    }
+
+    /// With the thrust lost, the gyro's leader if it is clear enough.
+    fn isolated(&self) -> Option<usize> {
+        let c = self.cfg.thrust.as_ref()?;
+        if self.thrust_g < c.threshold_m_s {
+            return None;
+        }
+        let mut order = [0, 1, 2, 3];
+        order.sort_by(|&a, &b| self.g[b].total_cmp(&self.g[a]));
+        let (lead, second) = (self.g[order[0]], self.g[order[1]]);
+        (lead >= c.isolation_fraction * self.cfg.threshold_rad_s
+            && second < c.isolation_ratio * lead)
+            .then_some(order[0])
+    }
+
+    /// One block into the thrust cue: its evidence (m/s, the least over the hypotheses) and drift,
+    /// once the baseline window is filled.
+    fn thrust_block(
+        &mut self,
+        time_us: f64,
+        force: f64,
+        collective: &[f64; H],
+    ) -> Option<(f64, f64)> {
+        let c = self.cfg.thrust?;
+        let residual = collective.map(|p| force - p);
+        if self.recent_n == RECENT {
+            self.recent.copy_within(1.., 0);
+            self.recent_n -= 1;
+        }
+        let span = self
+            .recent_n
+            .checked_sub(1)
+            .map(|i| (time_us - self.recent[i].0) * 1e-6);
+        self.recent[self.recent_n] = (time_us, residual[0], collective[0]);
+        self.recent_n += 1;
+        let span = span?;
+        // The baseline: blocks from baseline_delay_s + baseline_s to baseline_delay_s ago.
+        let newest = time_us;
+        let (lo, hi) = (
+            newest - (c.baseline_delay_s + c.baseline_s) * 1e6,
+            newest - c.baseline_delay_s * 1e6,
+        );
+        // The residual's recent level: what the model leaves (the wind's drag, the mismatch)
+        // changes slowly; a lost rotor, at once.
+        let (mut sr, mut sp, mut k) = (0.0, 0.0, 0.0);
+        for &(bt, r, p) in &self.recent[..self.recent_n] {
+            if bt >= lo && bt <= hi {
+                sr += r;
+                sp += p;
+                k += 1.0;
+            }
+        }
+        let oldest = self.recent[0].0;
+        if k < 1.0 || oldest > lo {
+            return None;
+        }
+        let (base_r, base_p) = (sr / k, sp / k);
+        // Lost thrust makes the body-z specific force less negative: a positive residual. The
+        // hypotheses' residuals differ from the nominal's by their predictions only.
+        let x = residual
+            .iter()
+            .map(|r| r - base_r)
+            .fold(f64::INFINITY, f64::min);
+        let drift = c.drift_m_s2 + c.model_uncertainty * (collective[0] - base_p).abs();
+        Some((x * span, drift * span))
     }
 }
 
@@ -527,18 +762,25 @@ mod tests {
             Vector3::from(v.inertia_kg_m2),
             Vector3::from(v.rotational_drag_n_m_s),
             columns,
+            v.thrust_coefficient_n_s2 / v.mass_kg,
+            Vector3::from(v.translational_drag_n_s_m) / v.mass_kg,
+            v.gravity_m_s2,
         )
     }
 
     /// The plant at 1 kHz hovering open loop on the hover speeds, its motors with the believed
-    /// lag's time constants scaled by `lag`; commands every 10 ms, gyro every 2 ms (500 Hz) with
-    /// the realistic white noise (0.015 rad/s).
+    /// lag's time constants scaled by `lag`; commands every 10 ms (each with the true state),
+    /// gyro and accelerometer every 2 ms (500 Hz) with the realistic white noise (0.015 rad/s,
+    /// 0.35 m/s²).
     struct Rig {
         plant: Plant,
         cue: ImuCue,
         cmd: [f64; 4],
         rng: Rng,
         t_us: u64,
+        /// The thrust cue's statistic: its largest, and when it first reached its threshold.
+        max_thrust: f64,
+        thrust_at: Option<u64>,
     }
 
     impl Rig {
@@ -558,6 +800,8 @@ mod tests {
                 cmd,
                 rng: Rng::new(seed),
                 t_us: 0,
+                max_thrust: 0.0,
+                thrust_at: None,
             }
         }
 
@@ -566,21 +810,37 @@ mod tests {
             let mut first = None;
             for _ in 0..(seconds * 1000.0).round() as u64 {
                 if self.t_us.is_multiple_of(10_000) {
+                    let st = *self.plant.state();
+                    self.cue.state(self.t_us, &st.velocity, &st.attitude);
                     self.cmd = command(self.t_us / 10_000);
                     self.cue.command(self.t_us, &self.cmd);
                 }
+                let v0 = self.plant.state().velocity;
                 self.plant.step(&self.cmd, 1e-3);
                 self.t_us += 1000;
                 if self.t_us.is_multiple_of(2000) {
+                    let st = self.plant.state();
+                    let a = (st.velocity - v0) / 1e-3 - Vector3::new(0.0, 0.0, 9.81);
                     let r = &mut self.rng;
                     let noise = Vector3::new(r.normal(), r.normal(), r.normal()) * 0.015;
+                    let an = Vector3::new(r.normal(), r.normal(), r.normal()) * 0.35;
                     let s = ImuSample {
                         time_us: self.t_us,
-                        gyro: self.plant.state().body_rates + noise,
-                        accel: Vector3::zeros(),
+                        gyro: st.body_rates + noise,
+                        accel: st.attitude.inverse_transform_vector(&a) + an,
                     };
                     if let Some(k) = self.cue.sample(&s) {
                         first = first.or(Some((k, self.t_us)));
+                    }
+                    let g = self.cue.thrust_statistic();
+                    self.max_thrust = self.max_thrust.max(g);
+                    let th = self
+                        .cue
+                        .cfg
+                        .thrust
+                        .map_or(f64::INFINITY, |c| c.threshold_m_s);
+                    if g >= th {
+                        self.thrust_at = self.thrust_at.or(Some(self.t_us));
                     }
                 }
             }
@@ -634,10 +894,10 @@ mod tests {
     }
 
     #[test]
-    fn command_chatter_on_motors_up_to_twice_as_fast_as_believed_does_not_alarm() {
+    fn command_chatter_on_motors_up_to_the_fast_factor_does_not_alarm() {
         // The pitch pair's commands alternate ±250 rad/s every two periods (the quad controller
-        // on a noisy estimate chatters so). Motors with the believed lag, and motors twice as
-        // fast, stay within the hypotheses (`fast_motor_factor` 0.5); motors twenty times as
+        // on a noisy estimate chatters so). Motors with the believed lag, and motors 1/0.6 as
+        // fast, stay within the hypotheses (`fast_motor_factor` 0.6); motors twenty times as
         // fast (nearly the ideal plant's instant ones) lie outside them and alarm.
         let chatter = |hover: [f64; 4]| {
             move |step: u64| {
@@ -645,7 +905,7 @@ mod tests {
                 [hover[0] + s, hover[1], hover[2] - s, hover[3]]
             }
         };
-        for lag in [1.0, 0.5] {
+        for lag in [1.0, 0.6] {
             let mut rig = Rig::new(5, lag);
             let hover = rig.cmd;
             assert_eq!(rig.run(10.0, chatter(hover)), None, "lag x{lag}");
@@ -653,6 +913,107 @@ mod tests {
         let mut rig = Rig::new(5, 0.05);
         let hover = rig.cmd;
         assert!(rig.run(10.0, chatter(hover)).is_some());
+    }
+
+    /// A stopped motor whose command was falling: at the failure, one period of the quad's limit
+    /// cycle starts (motor k commanded 150 rad/s down and its opposite 150 up for 20 ms, then the
+    /// reverse for 20 ms, then hover). The motor named and how long after, with and without the
+    /// accelerometer's thrust cue.
+    fn stopped_while_commanded_down(seed: u64, k: usize, thrust: bool) -> Option<(usize, u64)> {
+        let mut rig = Rig::new(seed, 1.0);
+        if !thrust {
+            let mut cfg = detector().imu.expect("[imu]");
+            cfg.thrust = None;
+            rig.cue = cue(&cfg);
+        }
+        let hover = rig.cmd;
+        assert_eq!(rig.run(1.5, |_| hover), None);
+        let t_fail = rig.t_us;
+        let first = t_fail / 10_000;
+        rig.plant.set_health(k, MotorHealth::Off);
+        let cycle = move |step: u64| {
+            let d = match step - first {
+                0 | 1 => -150.0,
+                2 | 3 => 150.0,
+                _ => 0.0,
+            };
+            let mut c = hover;
+            c[k] += d;
+            c[(k + 2) % 4] -= d;
+            c
+        };
+        rig.run(0.2, cycle).map(|(m, at)| (m, at - t_fail))
+    }
+
+    #[test]
+    fn the_lost_thrust_names_a_stopped_motor_a_falling_command_hid() {
+        // Motors faster than believed (`fast_motor_factor`) would follow the falling command
+        // toward the stopped motor's decay: the gyro alone cannot tell them apart for a while.
+        // The collective can: the differential command keeps it, the stopped rotor does not
+        // (at hover ≈ 2.45 m/s², a quarter of g).
+        // Here (open loop, a single cycle) 34-38 ms with it, 38-42 without.
+        let mut sooner = 0;
+        for k in 0..4 {
+            let (named, with) =
+                stopped_while_commanded_down(30 + k as u64, k, true).expect("named");
+            assert_eq!(named, k);
+            assert!(with <= 40_000, "motor {}: {} ms", k + 1, with / 1000);
+            let (named, without) =
+                stopped_while_commanded_down(30 + k as u64, k, false).expect("named");
+            assert_eq!(named, k);
+            assert!(
+                with <= without,
+                "motor {}: {with} against {without} µs",
+                k + 1
+            );
+            sooner += usize::from(with < without);
+        }
+        assert!(sooner >= 2, "sooner for {sooner} motors of 4");
+    }
+
+    #[test]
+    fn the_thrust_of_a_stopped_motor_is_missed_within_25_ms() {
+        // At hover a rotor carries a quarter of the weight (2.45 m/s² of specific force); off,
+        // it spins down with the 35 ms fall time constant: the lost velocity passes the 7 mm/s
+        // threshold (with the 0.5 m/s² drift) at the end of the fourth 4 ms block, 16 ms after
+        // the failure; the noise (1 mm/s a block, about 2 by then) moves that by a block or two.
+        for k in 0..4 {
+            let mut rig = Rig::new(40 + k as u64, 1.0);
+            let hover = rig.cmd;
+            assert_eq!(rig.run(1.5, |_| hover), None);
+            assert!(
+                rig.thrust_at.is_none(),
+                "before the failure: {}",
+                rig.max_thrust
+            );
+            let t_fail = rig.t_us;
+            rig.plant.set_health(k, MotorHealth::Off);
+            rig.run(0.1, |_| hover);
+            let at = rig.thrust_at.expect("seen") - t_fail;
+            assert!(at <= 25_000, "motor {}: {} ms", k + 1, at / 1000);
+        }
+    }
+
+    #[test]
+    fn collective_steps_do_not_alarm() {
+        // Climb and descent starts: all four commands 15 % up, then down, every 0.3 s, on
+        // motors with the believed lag and on faster ones.
+        for lag in [1.0, 0.6] {
+            let mut rig = Rig::new(9, lag);
+            let hover = rig.cmd;
+            let steps = move |step: u64| {
+                let f = match (step / 30) % 3 {
+                    0 => 1.0,
+                    1 => 1.15,
+                    _ => 0.85,
+                };
+                hover.map(|w| w * f)
+            };
+            assert_eq!(rig.run(10.0, steps), None, "lag x{lag}");
+            // The collective's changes are predicted: the thrust cue stays below half its
+            // threshold.
+            assert!(rig.max_thrust < 0.0035, "lag x{lag}: {}", rig.max_thrust);
+        }
     }
 
     #[test]

@@ -147,6 +147,74 @@ pub struct TracePoint {
     pub motion: [f64; 4],
 }
 
+/// What a run records from the supervisor's events.
+#[derive(Default)]
+struct Log {
+    /// When the controller could first act on the right detection (µs).
+    detection_us: Option<u64>,
+    false_alarm: bool,
+    plan: Option<Vector3<f64>>,
+    terminated: bool,
+    terminated_by_tilt: bool,
+    termination: String,
+    fallback_rung: u64,
+    /// Tilt at the hand-over (deg) and the control step it came in (µs).
+    handover: Option<(f64, u64)>,
+    degraded: bool,
+    escalation: String,
+}
+
+impl Log {
+    /// `known_us`: when the controller can act on the events: the control step for the ESC cues
+    /// (0: the step's own time), the arrival of the detecting sample for the IMU's (acted on at
+    /// once). `t_us`: the control period's start.
+    fn on(
+        &mut self,
+        evs: &crate::flight::supervisor::Events,
+        known_us: u64,
+        t_us: u64,
+        failed: Option<crate::flight::motor::Motor>,
+        fail_us: u64,
+    ) {
+        for e in evs.iter() {
+            match e {
+                Event::Failure { detection, .. } | Event::Degraded { detection, .. } => {
+                    self.degraded |= matches!(e, Event::Degraded { .. });
+                    let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
+                    if right {
+                        self.detection_us
+                            .get_or_insert(detection.time_us.max(known_us));
+                    } else {
+                        self.false_alarm = true;
+                    }
+                }
+                Event::Escalated { why, .. } => {
+                    self.escalation = why.name().to_string();
+                }
+                Event::Plan { landing } => {
+                    self.plan.get_or_insert(*landing);
+                }
+                Event::Terminated(why) => {
+                    self.terminated = true;
+                    self.terminated_by_tilt = matches!(why, Termination::Tilt);
+                    self.termination = match why {
+                        Termination::Tilt => "tilt".to_string(),
+                        Termination::FlyingMotorFailed(_) => "motor".to_string(),
+                        Termination::Safety(r) => r.name().to_string(),
+                    };
+                }
+                Event::Fallback { rung, .. } => {
+                    self.fallback_rung = self.fallback_rung.max(*rung as u64);
+                }
+                Event::Recovered { tilt_rad, .. } => {
+                    self.handover.get_or_insert((tilt_rad.to_degrees(), t_us));
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
 pub fn fly(spec: &Spec, inp: &RunInputs) -> RunResult {
     fly_traced(spec, inp, None)
 }
@@ -216,16 +284,7 @@ pub fn fly_traced(
     let mut target_z = start.position.z;
 
     let mut fail_state: Option<State> = None;
-    let mut detection_us: Option<u64> = None;
-    let mut false_alarm = false;
-    let mut plan: Option<Vector3<f64>> = None;
-    let mut terminated = false;
-    let mut terminated_by_tilt = false;
-    let mut termination = String::new();
-    let mut fallback_rung = 0u64;
-    let mut handover: Option<(f64, u64)> = None;
-    let mut degraded = false;
-    let mut escalation = String::new();
+    let mut log = Log::default();
     let mut max_tilt = 0.0f64;
     let mut max_alt = f64::NEG_INFINITY;
     let mut max_dist = 0.0f64;
@@ -253,60 +312,22 @@ pub fn fly_traced(
         }
         let truth = *plant.state();
         let (sample, flags) = escs.poll(t_us, &plant);
-        // `known_us`: the control step that acts on it (an IMU detection is stamped with the
-        // next step's time by the supervisor already; this keeps the campaign honest either way).
-        let mut on_events = |evs: &crate::flight::supervisor::Events, known_us: u64| {
-            for e in evs.iter() {
-                match e {
-                    Event::Failure { detection, .. } | Event::Degraded { detection, .. } => {
-                        degraded |= matches!(e, Event::Degraded { .. });
-                        let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
-                        if right {
-                            detection_us.get_or_insert(detection.time_us.max(known_us));
-                        } else {
-                            false_alarm = true;
-                        }
-                    }
-                    Event::Escalated { why, .. } => {
-                        escalation = why.name().to_string();
-                    }
-                    Event::Plan { landing } => {
-                        plan.get_or_insert(*landing);
-                    }
-                    Event::Terminated(why) => {
-                        terminated = true;
-                        terminated_by_tilt = matches!(why, Termination::Tilt);
-                        termination = match why {
-                            Termination::Tilt => "tilt".to_string(),
-                            Termination::FlyingMotorFailed(_) => "motor".to_string(),
-                            Termination::Safety(r) => r.name().to_string(),
-                        };
-                    }
-                    Event::Fallback { rung, .. } => {
-                        fallback_rung = fallback_rung.max(*rung as u64);
-                    }
-                    Event::Recovered { tilt_rad, .. } => {
-                        handover.get_or_insert((tilt_rad.to_degrees(), t_us));
-                    }
-                    _ => {}
-                }
-            }
-        };
         if let Some(x) = sample {
-            on_events(&sup.on_esc(&x), 0);
+            log.on(&sup.on_esc(&x), 0, t_us, failed, fail_us);
         }
         if let Some(f) = flags {
-            on_events(&sup.on_esc_flags(&f), 0);
+            log.on(&sup.on_esc_flags(&f), 0, t_us, failed, fail_us);
         }
+        // Samples that arrived by now (a cut answering one is superseded by this step's command).
         while let Some(s) = imu.as_mut().and_then(|m| m.take(t_us)) {
-            on_events(&sup.on_imu(&s), t_us);
+            log.on(&sup.on_imu(&s).1, t_us, t_us, failed, fail_us);
         }
         let est = match estimator.as_mut() {
             Some(e) => e.measure(&truth, dt_control),
             None => truth,
         };
-        let (cmd, ev) = sup.step(t_us, &est);
-        on_events(&ev, 0);
+        let (mut cmd, ev) = sup.step(t_us, &est);
+        log.on(&ev, 0, t_us, failed, fail_us);
         if let Some(tr) = trace.as_mut() {
             tr.push(TracePoint {
                 t_s: t_us as f64 * 1e-6,
@@ -318,7 +339,7 @@ pub fn fly_traced(
                 motion: sup.motion_statistics().unwrap_or_default(),
             });
         }
-        if terminated && !plant.on_ground() {
+        if log.terminated && !plant.on_ground() {
             break;
         }
         // The IMU feeds the nominal flight's motion cue only: once the supervisor will never
@@ -332,6 +353,17 @@ pub fn fly_traced(
             // period's: that would put it up to one period later than `fail_us`, which the
             // detection latency is measured from).
             let step_us = t_us + at_us;
+            // The IMU samples arriving within the period, each as it arrives: a full loss named
+            // by one is acted on from this plant step (the failed pair cut).
+            if j > 0 {
+                while let Some(s) = imu.as_mut().and_then(|m| m.take(step_us)) {
+                    let (now, ev) = sup.on_imu(&s);
+                    log.on(&ev, step_us, t_us, failed, fail_us);
+                    if let Some(c) = now {
+                        cmd = c;
+                    }
+                }
+            }
             if let (Some(m), None, true) = (failed, fail_state, step_us >= fail_us) {
                 let i = m.index();
                 match inp.kind {
@@ -376,8 +408,8 @@ pub fn fly_traced(
     }
 
     let contact = plant.first_contact().copied();
-    let timeout = failing && contact.is_none() && !terminated && t_us >= end_us;
-    let outcome = if terminated && contact.is_none() {
+    let timeout = failing && contact.is_none() && !log.terminated && t_us >= end_us;
+    let outcome = if log.terminated && contact.is_none() {
         Outcome::Terminated
     } else if fly_away || timeout {
         Outcome::FlyAway
@@ -395,19 +427,19 @@ pub fn fly_traced(
     } else {
         Outcome::Flying
     };
-    let miss = match (contact, plan) {
+    let miss = match (contact, log.plan) {
         (Some(c), Some(p)) => Some((c.position - p).xy().norm()),
         _ => None,
     };
     let landed = outcome == Outcome::Landed;
-    let detected = detection_us.is_some();
+    let detected = log.detection_us.is_some();
     RunResult {
         outcome,
         timeout,
         detected,
         missed: failing && !detected,
-        false_alarm,
-        detection_latency_ms: detection_us.map(|d| (d - fail_us) as f64 / 1000.0),
+        false_alarm: log.false_alarm,
+        detection_latency_ms: log.detection_us.map(|d| (d - fail_us) as f64 / 1000.0),
         failure_speed_m_s: fail_state.map(|f| f.velocity.norm()),
         failure_tilt_deg: fail_state.map(|f| f.tilt().to_degrees()),
         failure_altitude_m: fail_state.map(|f| -f.position.z),
@@ -426,15 +458,15 @@ pub fn fly_traced(
             None
         },
         flight_s: t_us as f64 * 1e-6,
-        terminated_by_tilt,
-        termination,
-        fallback_rung,
-        handover_tilt_deg: handover.map(|h| h.0),
-        handover_s: match (handover, detection_us) {
+        terminated_by_tilt: log.terminated_by_tilt,
+        termination: log.termination,
+        fallback_rung: log.fallback_rung,
+        handover_tilt_deg: log.handover.map(|h| h.0),
+        handover_s: match (log.handover, log.detection_us) {
             (Some((_, t)), Some(d)) => Some(t.saturating_sub(d) as f64 * 1e-6),
             _ => None,
         },
-        degraded,
-        escalation,
+        degraded: log.degraded,
+        escalation: log.escalation,
     }
 }
