@@ -363,10 +363,10 @@ impl ImuCue {
         {
             return;
         }
-        self.attitude = *attitude;
         let Some(c) = self.cfg.thrust.as_ref() else {
             return;
         };
+        self.attitude = *attitude;
         let since = self
             .last_state_us
             .map(|t| time_us.saturating_sub(t) as f64 * 1e-6);

@@ -4,6 +4,7 @@
 use super::sample::RunInputs;
 use super::spec::{FailKind, Spec};
 use crate::app::daemon_config::DaemonConfig;
+use crate::flight::motor::Motor;
 use crate::flight::plant::{MotorHealth, Plant};
 use crate::flight::state::State;
 use crate::flight::supervisor::{Event, Mode, Supervisor, Termination};
@@ -148,8 +149,10 @@ pub struct TracePoint {
 }
 
 /// What a run records from the supervisor's events.
-#[derive(Default)]
 struct Log {
+    /// The run's failure: the motor, and when it strikes (µs).
+    failed: Option<Motor>,
+    fail_us: u64,
     /// When the controller could first act on the right detection (µs).
     detection_us: Option<u64>,
     false_alarm: bool,
@@ -165,22 +168,33 @@ struct Log {
 }
 
 impl Log {
+    fn new(failed: Option<Motor>, fail_us: u64) -> Self {
+        Self {
+            failed,
+            fail_us,
+            detection_us: None,
+            false_alarm: false,
+            plan: None,
+            terminated: false,
+            terminated_by_tilt: false,
+            termination: String::new(),
+            fallback_rung: 0,
+            handover: None,
+            degraded: false,
+            escalation: String::new(),
+        }
+    }
+
     /// `known_us`: when the controller can act on the events: the control step for the ESC cues
     /// (0: the step's own time), the arrival of the detecting sample for the IMU's (acted on at
     /// once). `t_us`: the control period's start.
-    fn on(
-        &mut self,
-        evs: &crate::flight::supervisor::Events,
-        known_us: u64,
-        t_us: u64,
-        failed: Option<crate::flight::motor::Motor>,
-        fail_us: u64,
-    ) {
+    fn on(&mut self, evs: &crate::flight::supervisor::Events, known_us: u64, t_us: u64) {
         for e in evs.iter() {
             match e {
                 Event::Failure { detection, .. } | Event::Degraded { detection, .. } => {
                     self.degraded |= matches!(e, Event::Degraded { .. });
-                    let right = failed == Some(detection.motor) && detection.time_us >= fail_us;
+                    let right =
+                        self.failed == Some(detection.motor) && detection.time_us >= self.fail_us;
                     if right {
                         self.detection_us
                             .get_or_insert(detection.time_us.max(known_us));
@@ -284,7 +298,7 @@ pub fn fly_traced(
     let mut target_z = start.position.z;
 
     let mut fail_state: Option<State> = None;
-    let mut log = Log::default();
+    let mut log = Log::new(failed, fail_us);
     let mut max_tilt = 0.0f64;
     let mut max_alt = f64::NEG_INFINITY;
     let mut max_dist = 0.0f64;
@@ -313,21 +327,21 @@ pub fn fly_traced(
         let truth = *plant.state();
         let (sample, flags) = escs.poll(t_us, &plant);
         if let Some(x) = sample {
-            log.on(&sup.on_esc(&x), 0, t_us, failed, fail_us);
+            log.on(&sup.on_esc(&x), 0, t_us);
         }
         if let Some(f) = flags {
-            log.on(&sup.on_esc_flags(&f), 0, t_us, failed, fail_us);
+            log.on(&sup.on_esc_flags(&f), 0, t_us);
         }
         // Samples that arrived by now (a cut answering one is superseded by this step's command).
         while let Some(s) = imu.as_mut().and_then(|m| m.take(t_us)) {
-            log.on(&sup.on_imu(&s).1, t_us, t_us, failed, fail_us);
+            log.on(&sup.on_imu(&s).1, t_us, t_us);
         }
         let est = match estimator.as_mut() {
             Some(e) => e.measure(&truth, dt_control),
             None => truth,
         };
         let (mut cmd, ev) = sup.step(t_us, &est);
-        log.on(&ev, 0, t_us, failed, fail_us);
+        log.on(&ev, 0, t_us);
         if let Some(tr) = trace.as_mut() {
             tr.push(TracePoint {
                 t_s: t_us as f64 * 1e-6,
@@ -358,7 +372,7 @@ pub fn fly_traced(
             if j > 0 {
                 while let Some(s) = imu.as_mut().and_then(|m| m.take(step_us)) {
                     let (now, ev) = sup.on_imu(&s);
-                    log.on(&ev, step_us, t_us, failed, fail_us);
+                    log.on(&ev, step_us, t_us);
                     if let Some(c) = now {
                         cmd = c;
                     }
