@@ -7,6 +7,10 @@ seconds of vehicle time, and then, with --at-speed V, until the vehicle's speed 
 inject the motor failure; wait for the daemon's LANDED mode and the touchdown report.
 
 Reported (vehicle time throughout; JSON on stdout with --json):
+  speed_at_failure_m_s, position_at_failure_ned_m
+                       the sitl's LOCAL_POSITION_NED last stamped at or before fail_s (the
+                       vehicle flies on while this script reads, faster than real time in
+                       lockstep, so what it saw when it sent the injection is older)
   detection_latency_s  detect_s (daemon) - fail_s (sitl)
   landing_error_m      horizontal distance between the sitl's touchdown point (td_n, td_e)
                        and the daemon's planned one (land_n, land_e)
@@ -53,6 +57,15 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
+def state_at(track, t):
+    """(speed m/s, NED position) of the last track row stamped at or before `t`, or None."""
+    before = [row for row in track if row[0] <= t]
+    if not before:
+        return None
+    row = before[-1]
+    return math.sqrt(sum(v * v for v in row[4:7])), list(row[1:4])
+
+
 def max_alt_loss(track, fail_s, window):
     """Largest drop (m, + = lower) below the altitude at `fail_s`, over [fail_s, fail_s+window]."""
     before = [row for row in track if row[0] <= fail_s]
@@ -79,8 +92,6 @@ def run(gcs, move=None, motor=2, kind="off", after=1.0, at_speed=None, sag_windo
     gcs.wait_vehicle_time(gcs.t + after, left())
     if at_speed is not None:
         gcs.wait_for(lambda: gcs.speed() >= at_speed, left(), f"speed >= {at_speed} m/s")
-    speed = gcs.speed()
-    position = gcs.position()
     for comp, name in [(bm.SITL, "fail_s"), (bm.SITL, "td_vz"), (bm.SITL, "td_n"),
                        (bm.SITL, "td_e"), (bm.DAEMON, "detect_s"), (bm.DAEMON, "land_n"),
                        (bm.DAEMON, "land_e")]:
@@ -97,6 +108,10 @@ def run(gcs, move=None, motor=2, kind="off", after=1.0, at_speed=None, sag_windo
     td = [gcs.wait_float(bm.SITL, n, left()) for n in ("td_n", "td_e")]
     # Let the track cover the sag window (it is long over by touchdown, normally).
     gcs.wait_vehicle_time(fail_s + sag_window, left())
+    at_failure = state_at(gcs.track, fail_s)
+    if at_failure is None:
+        raise ScenarioError(f"no LOCAL_POSITION_NED at or before the failure at {fail_s:.3f} s")
+    speed, position = at_failure
 
     return {
         "landed": mode == bm.LANDED,
@@ -104,7 +119,7 @@ def run(gcs, move=None, motor=2, kind="off", after=1.0, at_speed=None, sag_windo
         "motor": motor,
         "type": kind,
         "speed_at_failure_m_s": speed,
-        "position_at_failure_ned_m": list(position),
+        "position_at_failure_ned_m": position,
         "fail_s": fail_s,
         "detect_s": detect_s,
         "detection_latency_s": detect_s - fail_s,

@@ -87,8 +87,14 @@ def test_motor2_off_while_moving_is_detected_from_the_autopilots_outputs_claimed
     rig.gcs.wait_for(lambda: rig.gcs.ints.get((bm.DAEMON, "out_ok"), 0) > 100, 5, "out_ok")
     assert rig.gcs.ints.get((bm.DAEMON, "out_bad"), 0) == 0
     # Its first command went out just before its claim: the SITL ignored that one alone.
-    rig.gcs.wait_for(lambda: (bm.SITL, "ovr_ignore") in rig.gcs.ints, 5, "ovr_ignore")
-    assert rig.gcs.ints[(bm.SITL, "ovr_ignore")] == 1
+    # The counter rides on the SITL's heartbeats (wall-clock 1 Hz) from the start, so a value
+    # heard now may predate the failure: wait for the ignored command, then one more heartbeat.
+    gcs = rig.gcs
+    gcs.wait_for(lambda: gcs.ints.get((bm.SITL, "ovr_ignore"), 0) >= 1, 5, "ovr_ignore >= 1")
+    n = len(gcs.modes)
+    gcs.wait_for(lambda: [m for m in gcs.modes[n:] if m[1] == bm.SITL], 5, "a SITL HEARTBEAT")
+    gcs.pump(0.1)  # its counters follow it
+    assert gcs.ints[(bm.SITL, "ovr_ignore")] == 1
     rig.programs["daemon"].stop()  # its tlog complete (in lockstep it grows fast once landed)
     assert_silent_until_the_failure_then_claimed(r, tlog)
 

@@ -14,7 +14,7 @@ FENCE_M = 10.0  # config/daemon.toml supervisor.safety.fence_radius_m
 SPEED = ["--set", "quad.max_speed_m_s=1.5"]
 
 
-def fly(rig, motor, move, after, climb_first=None):
+def fly(rig, motor, move, after, climb_first=None, at_speed=None):
     rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=[*SPEED, *LOCKSTEP])
     gcs = rig.gcs
     if climb_first is not None:
@@ -26,7 +26,8 @@ def fly(rig, motor, move, after, climb_first=None):
         gcs.set_position(x, y, -climb_first)
         gcs.wait_for(lambda: abs(gcs.position()[2] + climb_first) < 0.2 and gcs.speed() < 0.2,
                      60, f"at {climb_first} m")
-    r = fly_scenario.run(gcs, move=move, motor=motor, kind="prop", after=after, timeout=120)
+    r = fly_scenario.run(gcs, move=move, motor=motor, kind="prop", after=after,
+                         at_speed=at_speed, timeout=120)
     return r
 
 
@@ -50,13 +51,16 @@ def test_prop_lost_accelerating_diagonally(rig, motor):
 
 @pytest.mark.parametrize("motor", [1, 2, 3, 4])
 def test_prop_lost_climbing(rig, motor):
-    r = fly(rig, motor, move=(0.0, 0.0, -14.0), after=2.5)
+    # Lockstep outruns this script, so the failure is timed by the vehicle's speed, not by a
+    # delay after the target was sent (which the daemon may take up to seconds of vehicle time
+    # later); the speed asserted is the sitl's own at the failure.
+    r = fly(rig, motor, move=(0.0, 0.0, -14.0), after=0.5, at_speed=1.2)
     assert r["speed_at_failure_m_s"] > 1.0, r  # climbing
     assert_inside_and_soft(r)
 
 
 @pytest.mark.parametrize("motor", [1, 2, 3, 4])
 def test_prop_lost_descending(rig, motor):
-    r = fly(rig, motor, move=(0.0, 0.0, -2.0), after=2.5, climb_first=12.0)
+    r = fly(rig, motor, move=(0.0, 0.0, -2.0), after=0.5, climb_first=12.0, at_speed=1.2)
     assert r["speed_at_failure_m_s"] > 1.0, r  # descending
     assert_inside_and_soft(r)
