@@ -15,6 +15,9 @@ SPEED = ["--set", "quad.max_speed_m_s=1.5"]
 
 
 def fly(rig, motor, move, after, climb_first=None, at_speed=None):
+    # Lockstep outruns this script, so each test times its failure by the vehicle's speed, not
+    # by a delay after the target was sent (which the daemon may take seconds of vehicle time
+    # later); the speed asserted is the sitl's own at the failure.
     rig.start(sitl=["--scenario", HOVER, *LOCKSTEP], daemon=[*SPEED, *LOCKSTEP])
     gcs = rig.gcs
     if climb_first is not None:
@@ -43,17 +46,15 @@ def assert_inside_and_soft(r):
 
 @pytest.mark.parametrize("motor", [1, 2, 3, 4])
 def test_prop_lost_accelerating_diagonally(rig, motor):
-    # 10 m away diagonally, failing 1.5 s into the move: accelerating and tilted.
-    r = fly(rig, motor, move=(7.07, 7.07, -4.0), after=1.5)
+    # 10 m away diagonally, failing once past 1 m/s: accelerating toward (or just at) the
+    # 1.5 m/s limit, tilted.
+    r = fly(rig, motor, move=(7.07, 7.07, -4.0), after=0.3, at_speed=1.0)
     assert r["speed_at_failure_m_s"] > 0.8, r
     assert_inside_and_soft(r)
 
 
 @pytest.mark.parametrize("motor", [1, 2, 3, 4])
 def test_prop_lost_climbing(rig, motor):
-    # Lockstep outruns this script, so the failure is timed by the vehicle's speed, not by a
-    # delay after the target was sent (which the daemon may take up to seconds of vehicle time
-    # later); the speed asserted is the sitl's own at the failure.
     r = fly(rig, motor, move=(0.0, 0.0, -14.0), after=0.5, at_speed=1.2)
     assert r["speed_at_failure_m_s"] > 1.0, r  # climbing
     assert_inside_and_soft(r)
