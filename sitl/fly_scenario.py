@@ -13,7 +13,8 @@ Reported (vehicle time throughout; JSON on stdout with --json):
                        lockstep, so what it saw when it sent the injection is older)
   detection_latency_s  detect_s (daemon) - fail_s (sitl)
   landing_error_m      horizontal distance between the sitl's touchdown point (td_n, td_e)
-                       and the daemon's planned one (land_n, land_e)
+                       and the daemon's planned one (land_n, land_e); null if the daemon
+                       terminated before it planned one
   touchdown_vz_m_s     the sitl's td_vz (vertical speed at touchdown, + down)
   max_alt_loss_m       the largest drop below the failure altitude within --sag-window
                        seconds after the failure
@@ -68,10 +69,10 @@ def state_at(track, t):
 
 def max_alt_loss(track, fail_s, window):
     """Largest drop (m, + = lower) below the altitude at `fail_s`, over [fail_s, fail_s+window]."""
-    before = [row for row in track if row[0] <= fail_s]
-    if not before:
+    at_failure = state_at(track, fail_s)
+    if at_failure is None:
         return None
-    z_fail = before[-1][3]
+    z_fail = at_failure[1][2]
     after = [row[3] - z_fail for row in track if fail_s <= row[0] <= fail_s + window]
     return max([0.0] + after)
 
@@ -103,7 +104,12 @@ def run(gcs, move=None, motor=2, kind="off", after=1.0, at_speed=None, sag_windo
     fail_s = gcs.wait_float(bm.SITL, "fail_s", left())
     detect_s = gcs.wait_float(bm.DAEMON, "detect_s", left())
     mode = gcs.wait_mode((bm.LANDED, bm.TERMINATED), left())
-    land = [gcs.wait_float(bm.DAEMON, n, left()) for n in ("land_n", "land_e")]
+    if mode == bm.TERMINATED:
+        # Cut before any landing was planned (the safety monitor, during the recovery): no plan
+        # to wait for, only the fall's touchdown.
+        land = [gcs.floats.get((bm.DAEMON, n), (None,))[0] for n in ("land_n", "land_e")]
+    else:
+        land = [gcs.wait_float(bm.DAEMON, n, left()) for n in ("land_n", "land_e")]
     td_vz = gcs.wait_float(bm.SITL, "td_vz", left())
     td = [gcs.wait_float(bm.SITL, n, left()) for n in ("td_n", "td_e")]
     # Let the track cover the sag window (it is long over by touchdown, normally).
@@ -125,7 +131,8 @@ def run(gcs, move=None, motor=2, kind="off", after=1.0, at_speed=None, sag_windo
         "detection_latency_s": detect_s - fail_s,
         "planned_landing_ned_m": land,
         "touchdown_ned_m": td,
-        "landing_error_m": math.hypot(td[0] - land[0], td[1] - land[1]),
+        "landing_error_m": (None if None in land
+                            else math.hypot(td[0] - land[0], td[1] - land[1])),
         "touchdown_vz_m_s": td_vz,
         "max_alt_loss_m": max_alt_loss(gcs.track, fail_s, sag_window),
         "status_texts": [{"t": t, "component": bm.component_name(c), "severity": s, "text": x}
@@ -141,8 +148,11 @@ def print_report(r, out=sys.stdout):
     print(f"detected at {r['detect_s']:.3f} s: latency {r['detection_latency_s'] * 1000:.0f} ms",
           file=out)
     print(f"final mode {r['final_mode']}", file=out)
-    print(f"planned landing ({p[0]:.3f}, {p[1]:.3f}), touchdown ({d[0]:.3f}, {d[1]:.3f}): "
-          f"error {r['landing_error_m']:.3f} m", file=out)
+    if r["landing_error_m"] is None:
+        print(f"no landing planned; touchdown ({d[0]:.3f}, {d[1]:.3f})", file=out)
+    else:
+        print(f"planned landing ({p[0]:.3f}, {p[1]:.3f}), touchdown ({d[0]:.3f}, {d[1]:.3f}): "
+              f"error {r['landing_error_m']:.3f} m", file=out)
     print(f"touchdown vertical speed {r['touchdown_vz_m_s']:.3f} m/s", file=out)
     if r["max_alt_loss_m"] is not None:
         print(f"max altitude loss after the failure {r['max_alt_loss_m']:.3f} m", file=out)
