@@ -1,6 +1,8 @@
 //! Partial failures (issue 10): a damaged propeller that keeps 40 % of its thrust, struck in
 //! hover and while moving, ends DEGRADED (a quadrotor) and landed; a full loss is judged and
-//! flown exactly as with the partial path off (same detection time, same flight).
+//! flown exactly as with the partial path off (same detection time, same flight) unless its
+//! noise opened a pending judgement (none in the runs flown here; `config/detector.toml`'s
+//! `pending_sigmas`); a small load's damage is judged on the samples after the detection.
 use birotor::flight::supervisor::Mode;
 use birotor::sim::campaign::run::{fly, Outcome, RunResult};
 use birotor::sim::campaign::sample::{sample, RunInputs};
@@ -166,4 +168,53 @@ fn the_slower_path_names_a_damaged_propeller_no_full_loss_cue_sees() {
     // A lost propeller's no-load current is the current cue's, a full loss.
     let (d, _) = run(0.0).expect("named");
     assert_eq!(d.cause, Cause::CurrentCollapse);
+}
+
+/// Descents of campaign-partial.toml (seed 5): the rotor's load is too small for one ESC sample
+/// to tell the damaged propeller from a lost one's noise. Judged on the next samples, they stay a
+/// quadrotor and land; judged on the one sample (the pending gate at the 5 σ one: no pending),
+/// they were flown as a birotor.
+#[test]
+fn a_damaged_propeller_at_a_small_load_is_judged_on_the_next_samples() {
+    let s = spec("config/campaign-partial.toml");
+    let mut one = s.clone();
+    let p = one.controller.detector.partial.as_mut().expect("[partial]");
+    p.pending_sigmas = p.noise_sigmas;
+    for k in [5, 17] {
+        let i = sample(&s, 5, k);
+        let r = fly(&s, &i);
+        let what = format!("run {k}: {r:?}");
+        assert!(r.failure_climb_m_s.expect("failed") < -1.0, "{what}");
+        assert!(r.degraded && r.escalation.is_empty(), "{what}");
+        assert_eq!(r.outcome, Outcome::Landed, "{what}");
+        assert_eq!(r.emergency_latency_ms, None, "{what}");
+        let b = fly(&one, &i);
+        assert!(
+            !b.degraded && b.emergency_latency_ms.is_some(),
+            "run {k}: {b:?}"
+        );
+        // The same detection; only the judgement differs.
+        assert_eq!(r.detection_latency_ms, b.detection_latency_ms, "run {k}");
+    }
+}
+
+/// A pending judgement the samples do not settle is the full loss after `max_pending_s`: the
+/// birotor emergency, landed (campaign-partial.toml seed 5 run 1615, 36 % left, descending).
+#[test]
+fn an_unsettled_judgement_is_a_full_loss_in_bounded_time() {
+    let s = spec("config/campaign-partial.toml");
+    let wait_ms = s
+        .controller
+        .detector
+        .partial
+        .expect("[partial]")
+        .max_pending_s
+        * 1000.0;
+    let r = fly(&s, &sample(&s, 5, 1615));
+    assert!(r.degraded && r.escalation == "evidence", "{r:?}");
+    assert_eq!(r.outcome, Outcome::Landed, "{r:?}");
+    let d = r.detection_latency_ms.expect("detected");
+    let e = r.emergency_latency_ms.expect("birotor");
+    // Judged at the first ESC sample or control step at or after the wait: within one period.
+    assert!(e - d >= wait_ms && e - d <= wait_ms + 10.0, "{d} {e}");
 }

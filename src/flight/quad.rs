@@ -229,7 +229,7 @@ impl QuadController {
 
         // Thrust along the body axis it acts on now.
         let body_z = state.attitude * Vector3::z();
-        let thrust = (m * f.dot(&body_z)).max(0.0);
+        let mut thrust = (m * f.dot(&body_z)).max(0.0);
 
         // Attitude PD on the rotation from the body to the desired attitude, in body axes.
         let err = (state.attitude.inverse() * q_d).scaled_axis();
@@ -238,7 +238,7 @@ impl QuadController {
         let alpha = self.att_kp.component_mul(&err) + self.att_kd.component_mul(&(w_d - w));
         let iw = self.inertia.component_mul(w);
         let mut tau = self.inertia.component_mul(&alpha) + w.cross(&iw);
-        let tilt_limited = self.limit_tilt_torque(thrust, &mut tau);
+        let tilt_limited = self.limit_tilt_torque(&mut thrust, &mut tau);
         let (lo, hi) = self.yaw_torque_range(thrust, &tau);
         let yaw_limited = tau.z < lo || tau.z > hi;
         tau.z = tau.z.min(hi).max(lo);
@@ -328,14 +328,24 @@ impl QuadController {
     }
 
     /// Scale the roll and pitch torques (together, keeping their direction) so that no motor
-    /// leaves [0, ω_max] at this thrust: attitude before yaw, thrust kept. True if scaled.
-    fn limit_tilt_torque(&self, u: f64, tau: &mut Vector3<f64>) -> bool {
-        let mix = QuadMix::new(&self.vehicle, u, tau);
-        let a = mix.thrust;
+    /// leaves [0, ω_max] at this thrust: attitude before yaw. Healthy, the thrust is kept; with a
+    /// damaged rotor (DEGRADED) the collective gives first, down to half the weakest rotor's
+    /// reach: its top is e·ω_max², so the thrust that brakes a descent would otherwise take all
+    /// of the room its roll and pitch need (campaign-partial.toml seed 5 run 5132: the damaged
+    /// rotor at its top for 150 ms, the tilt from 6 to 48°). True if the torque was scaled.
+    fn limit_tilt_torque(&self, u: &mut f64, tau: &mut Vector3<f64>) -> bool {
+        let mix = QuadMix::new(&self.vehicle, *u, tau);
+        let mut a = mix.thrust;
         // The weakest rotor bounds the room: it reaches e_i·ω_max² of squared-speed share.
         let e_min = self.effectiveness.iter().copied().fold(1.0, f64::min);
-        let room = a.min(e_min * max_squared_speed(&self.vehicle) - a).max(0.0);
+        let top = e_min * max_squared_speed(&self.vehicle);
         let need = mix.pair24.abs().max(mix.pair13.abs());
+        if e_min < 1.0 && a > 0.0 && need > top - a && a > 0.5 * top {
+            let given = (top - need).max(0.5 * top);
+            *u *= given / a;
+            a = given;
+        }
+        let room = a.min(top - a).max(0.0);
         if need <= room {
             return false;
         }
@@ -486,6 +496,65 @@ mod tests {
         assert!((end.position - p).norm() < 0.005);
         assert!(run.last_unsettled_s < 10.0);
         assert!(!run.saturated);
+    }
+
+    /// A damaged rotor keeping 30 % of its thrust (k̂ known), the quadrotor told to stop from a
+    /// fast descending translation at its tilt limit: braking asks the damaged rotor for more
+    /// than its reach, and the collective must give before the attitude does.
+    fn stop_on_a_damaged_rotor(k: f64) -> (f64, f64, State) {
+        let v = vehicle();
+        let mut start = State::at_rest(Vector3::new(0.0, 0.0, -25.0));
+        start.velocity = Vector3::new(2.0, -0.7, 1.2);
+        start.attitude = UnitQuaternion::from_euler_angles(-0.2, -0.45, 0.0);
+        let mut plant = Plant::new(v.clone(), start, false);
+        plant.set_thrust_fraction(3, k);
+        let mut ctl = QuadController::new(&gains(), &v, PERIOD);
+        let mut e = [1.0; 4];
+        e[3] = k;
+        ctl.set_effectiveness(e);
+        ctl.stop(&start);
+        let per = (PERIOD / PLANT_DT).round() as usize;
+        let (mut cmd, mut max_tilt, mut max_late_tilt) = ([0.0; 4], 0.0f64, 0.0f64);
+        for i in 0..(5.0 / PLANT_DT) as usize {
+            if i % per == 0 {
+                cmd = ctl
+                    .step(
+                        plant.state(),
+                        &QuadTarget {
+                            position: start.position,
+                            yaw: f64::NAN,
+                        },
+                    )
+                    .speeds;
+            }
+            plant.step(&cmd, PLANT_DT);
+            max_tilt = max_tilt.max(plant.state().tilt());
+            if i as f64 * PLANT_DT > 0.5 {
+                max_late_tilt = max_late_tilt.max(plant.state().tilt());
+            }
+        }
+        (
+            max_tilt.to_degrees(),
+            max_late_tilt.to_degrees(),
+            *plant.state(),
+        )
+    }
+
+    #[test]
+    fn a_damaged_rotor_keeps_the_attitude_before_the_thrust() {
+        for k in [0.3, 0.4] {
+            let (tilt, late, end) = stop_on_a_damaged_rotor(k);
+            eprintln!(
+                "k {k}: max tilt {tilt:.1}°, after 0.5 s {late:.1}°, end {:?}",
+                end.velocity
+            );
+            // It starts at 27° and the quadrotor limits itself to 30° (2° for the attitude
+            // loop's overshoot). With the thrust kept first, k = 0.3 reached 39° here, and 48°
+            // in 150 ms in campaign-partial.toml seed 5 run 5132.
+            assert!(tilt < 32.0, "{tilt}");
+            assert!(late < 30.0, "{late}");
+            assert!(end.velocity.norm() < 0.3, "{:?}", end.velocity);
+        }
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! switches the opposite motor off and flies the surviving pair's birotor law along the emergency
 //! landing plan to touchdown (LANDED, motors off). A failure of a flying motor in birotor flight,
 //! or a tilt past the limit, terminates (all motors off).
-use super::detector::partial::{Effectiveness, PartialConfig};
+use super::detector::partial::{Effectiveness, PartialConfig, Pending, Settled, Verdict};
 use super::detector::{
     Cause, Detection, Detector, DetectorConfig, EscFlags, EscSample, ImuSample, Telemetry,
 };
@@ -279,6 +279,9 @@ pub enum Escalation {
     Tilt,
     /// A full-loss cue named another motor.
     Failure(Motor),
+    /// The ESC samples after a pending judgement's detection showed the full loss it was
+    /// detected as.
+    Evidence,
 }
 
 impl Escalation {
@@ -287,6 +290,7 @@ impl Escalation {
             Escalation::Effectiveness => "effectiveness",
             Escalation::Tilt => "tilt",
             Escalation::Failure(_) => "failure",
+            Escalation::Evidence => "evidence",
         }
     }
 }
@@ -388,6 +392,33 @@ struct Degraded {
     fed: Option<Vector3<f64>>,
     /// The quadrotor has been told to stop where it is (the first DEGRADED step).
     stopped: bool,
+    /// Whether the ESC samples have settled that the propeller is damaged, not lost.
+    judgement: Judgement,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Judgement {
+    Confirmed,
+    /// Flown as DEGRADED while the next samples settle it (`[partial]`'s `max_pending_s`).
+    Pending(Pending),
+}
+
+impl Degraded {
+    /// A pending judgement after `settled` (its newest sample's, or `Open`) at `time_us`: a
+    /// confirmation ends it, and an open one times out into the full loss.
+    fn settle(&mut self, settled: Settled, cfg: Option<&PartialConfig>, time_us: u64) -> Settled {
+        let (Judgement::Pending(p), Some(cfg)) = (&self.judgement, cfg) else {
+            return Settled::Open;
+        };
+        let s = match settled {
+            Settled::Open => p.timed_out(cfg, time_us),
+            s => s,
+        };
+        if let Settled::Damaged(_) = s {
+            self.judgement = Judgement::Confirmed;
+        }
+        s
+    }
 }
 
 impl Phase {
@@ -648,12 +679,20 @@ impl Supervisor {
         // Judge the motors against what they are executing, not what was just sent.
         let cmd = self.executing(None);
         let d = self.detector.update(&cmd, s);
+        let mut settled = Settled::Open;
         if let Phase::Degraded(g) = &mut self.phase {
             if let Some(e) = self.detector.evidence(g.motor.index()) {
                 if e.time_us == s.time_us {
                     g.estimate.on_esc(e);
+                    if let (Judgement::Pending(p), Some(cfg)) = (&mut g.judgement, &self.partial) {
+                        settled = p.on_esc(cfg, &self.vehicle, e);
+                    }
                 }
             }
+            settled = g.settle(settled, self.partial.as_ref(), s.time_us);
+        }
+        if settled == Settled::Full {
+            self.escalate(Escalation::Evidence, s.time_us, &mut ev);
         }
         self.after_detector(d, &mut ev);
         checked(ev)
@@ -744,7 +783,12 @@ impl Supervisor {
         self.detections[idx] = Some(d);
         match &self.phase {
             Phase::Nominal => {
-                if let Some(k0) = self.judge_partial(&d) {
+                let (k0, judgement) = match self.judge_partial(&d) {
+                    Verdict::Damaged(k) => (k, Judgement::Confirmed),
+                    Verdict::Pending(p) => (p.k(), Judgement::Pending(p)),
+                    Verdict::Full => return self.birotor(d, ev),
+                };
+                {
                     let estimate = Effectiveness::new(
                         self.partial.as_ref().expect("judged"),
                         &self.vehicle,
@@ -765,11 +809,10 @@ impl Supervisor {
                         estimate,
                         fed: None,
                         stopped: false,
+                        judgement,
                     };
                     self.enter(Phase::Degraded(g), ev);
-                    return;
                 }
-                self.birotor(d, ev);
             }
             Phase::Degraded(g) => {
                 // Another motor lost in full: the birotor emergency without it (its opposite
@@ -836,20 +879,22 @@ impl Supervisor {
         self.enter(Phase::Emergency(Box::new(e)), ev);
     }
 
-    /// A damaged propeller the quadrotor can fly on? The fraction of thrust left, judged on the
-    /// detection's own call from the newest ESC sample (never later: a full loss is not delayed).
+    /// A damaged propeller the quadrotor can fly on? Judged on the detection's own call from the
+    /// newest ESC sample, or pending on the next ones where one cannot tell (`Verdict::Pending`).
     /// Only for the motion and current cues (a flag or a collapsed speed is a full loss), and only
     /// while this supervisor flies the quadrotor itself.
-    fn judge_partial(&self, d: &Detection) -> Option<f64> {
-        let p = self.partial.as_ref()?;
+    fn judge_partial(&self, d: &Detection) -> Verdict {
+        let Some(p) = self.partial.as_ref() else {
+            return Verdict::Full;
+        };
         let cue = matches!(
             d.cause,
             Cause::Motion | Cause::CurrentCollapse | Cause::Damaged
         );
         if !cue || self.cfg.nominal != NominalRole::Fly {
-            return None;
+            return Verdict::Full;
         }
-        p.judge(
+        p.verdict(
             &self.vehicle,
             self.detector.evidence(d.motor.index()),
             d.time_us,
@@ -879,33 +924,43 @@ impl Supervisor {
         }
         let tilt = measured.map_or(0.0, |m| m.tilt());
         let k = g.estimate.k();
+        if g.settle(Settled::Open, self.partial.as_ref(), time_us) == Settled::Full {
+            return self.escalate(Escalation::Evidence, time_us, ev);
+        }
         if g.estimate.escalate(time_us, tilt) {
             let why = if k >= g.estimate.floor() {
                 Escalation::Tilt
             } else {
                 Escalation::Effectiveness
             };
-            let motor = g.motor;
-            ev.push(Event::Escalated {
-                motor,
-                effectiveness: k,
-                why,
-            });
-            self.quad_landing = None;
-            let cause = self.detections[i].map_or(Cause::Motion, |d| d.cause);
-            self.birotor(
-                Detection {
-                    motor,
-                    cause,
-                    time_us,
-                },
-                ev,
-            );
-            return;
+            return self.escalate(why, time_us, ev);
         }
         let mut e = [1.0; 4];
         e[i] = k;
         self.quad.set_effectiveness(e);
+    }
+
+    /// DEGRADED gives up on the damaged rotor at `time_us`: the birotor emergency without it.
+    fn escalate(&mut self, why: Escalation, time_us: u64, ev: &mut Events) {
+        let Phase::Degraded(g) = &self.phase else {
+            return;
+        };
+        let (motor, k) = (g.motor, g.estimate.k());
+        ev.push(Event::Escalated {
+            motor,
+            effectiveness: k,
+            why,
+        });
+        self.quad_landing = None;
+        let cause = self.detections[motor.index()].map_or(Cause::Motion, |d| d.cause);
+        self.birotor(
+            Detection {
+                motor,
+                cause,
+                time_us,
+            },
+            ev,
+        );
     }
 
     fn terminate(&mut self, why: Termination, ev: &mut Events) {

@@ -2,14 +2,18 @@
 //!
 //! Two parts, both pure:
 //!
-//! - **The judgement at a detection** ([`PartialConfig::judge`]): when a full-loss cue (motion or
-//!   ESC) names a motor, the newest ESC sample says at once whether the loss is partial: the motor
-//!   still turns at its expected speed (not a stopped motor: an "off" one spins down, its speed
-//!   falls) and draws clearly less than its healthy load current but clearly more than its no-load
-//!   current (not a lost propeller). Only then, and only when the fraction left is within the band
-//!   this vehicle can fly a quadrotor on, is the verdict "damaged"; anything else (no telemetry, a
-//!   sample from before the failure, a spun-down motor, a no-load current) is the full loss it was
-//!   detected as, decided on the same call: the partial logic never delays a full loss.
+//! - **The judgement at a detection** ([`PartialConfig::verdict`]): when a full-loss cue (motion
+//!   or ESC) names a motor, the newest ESC sample says at once whether the loss is partial: the
+//!   motor still turns at its expected speed (not a stopped motor: an "off" one spins down, its
+//!   speed falls) and draws clearly less than its healthy load current but clearly more than its
+//!   no-load current (not a lost propeller). Only then, and only when the fraction left is within
+//!   the band this vehicle can fly a quadrotor on, is the verdict "damaged"; anything else (no
+//!   telemetry, a sample from before the failure, a spun-down motor, a no-load current) is the
+//!   full loss it was detected as, decided on the same call. One exception ([`Pending`]): where
+//!   the rotor's load is too small for one sample to tell the damage from a lost propeller's
+//!   noise, a sample in the band opens a judgement that the samples after the detection settle
+//!   within `max_pending_s`, flown as DEGRADED meanwhile. A lost propeller waits there only when
+//!   its noise read as damage (0.6 % of those at such loads), and for one sample as a rule.
 //! - **The effectiveness estimate** ([`Effectiveness`]) while DEGRADED: k̂ by exponentially
 //!   weighted least squares on the fraction of thrust left, from two measurements of it: the ESC
 //!   current's load fraction (the plant's current falls toward no-load with k), and the motion
@@ -39,6 +43,16 @@ pub struct PartialConfig {
     pub max_sample_age_s: f64,
     /// Flyable as a quadrotor if the fraction left is at least this times the hover fraction.
     pub flyable_margin: f64,
+    /// A sample in the band but below the gate is the start of a pending judgement where the
+    /// flyable floor's share of the expected load is at least this many σ (below it the next
+    /// samples could not settle it in time either)...
+    pub pending_sigmas: f64,
+    /// ...which the following samples confirm (their mean current `noise_sigmas` σ of the mean
+    /// above no-load, their mean fraction in the band) or reject (their mean fraction this many
+    /// σ of the mean below the floor, a spun-down motor, or no decision within...
+    pub reject_sigmas: f64,
+    /// ...this long after the detection: a full loss then) (s).
+    pub max_pending_s: f64,
     /// The ESC evidence in the damaged band this long, with no full-loss cue: a detection of its
     /// own (`Cause::Damaged`), the slower path (s).
     pub cue_persistence_s: f64,
@@ -70,6 +84,9 @@ impl Validate for PartialConfig {
         positive("current_noise_a", self.current_noise_a)?;
         positive("noise_sigmas", self.noise_sigmas)?;
         crate::config::positive_duration("max_sample_age_s", self.max_sample_age_s)?;
+        positive("pending_sigmas", self.pending_sigmas)?;
+        positive("reject_sigmas", self.reject_sigmas)?;
+        crate::config::positive_duration("max_pending_s", self.max_pending_s)?;
         positive("flyable_margin", self.flyable_margin)?;
         if self.flyable_margin < 1.0 {
             return Err(KeyError::new("flyable_margin", "must be at least 1"));
@@ -124,6 +141,125 @@ impl PartialConfig {
         let k = e.load_fraction;
         let damaged = k < self.max_load_fraction && k >= floor;
         (fresh && turning && judged && damaged && k.is_finite()).then_some(k)
+    }
+
+    /// The judgement at a detection: [`judge`](Self::judge)'s verdict, or, where the load is too
+    /// small for one sample to tell a damaged propeller from a lost one's noise, a pending
+    /// judgement that the samples taken after the detection settle (this one may predate the
+    /// failure: a healthy rotor at a small load reads in the band on noise and the torque
+    /// mismatch). Pending only when this sample is in the band and the floor's share
+    /// `pending_sigmas` above no-load; a lost propeller's first sample after the detection, at
+    /// no-load, is then that far below the floor.
+    pub fn verdict(&self, v: &Vehicle, ev: Option<&EscEvidence>, time_us: u64) -> Verdict {
+        if let Some(k) = self.judge(v, ev, time_us) {
+            return Verdict::Damaged(k);
+        }
+        let Some(e) = ev else {
+            return Verdict::Full;
+        };
+        let fresh = time_us.saturating_sub(e.time_us) as f64 * 1e-6 <= self.max_sample_age_s;
+        let turning = e.speed_ratio >= self.min_speed_ratio;
+        let k = e.load_fraction;
+        let in_band = k >= self.floor(v) && k < self.max_load_fraction;
+        let above = self.floor(v) * e.load_a >= self.pending_sigmas * self.current_noise_a;
+        if fresh && turning && in_band && above && k.is_finite() && e.load_a.is_finite() {
+            Verdict::Pending(Pending {
+                detected_us: time_us,
+                last_us: time_us,
+                k0: k,
+                n: 0,
+                current_a: 0.0,
+                load_a: 0.0,
+            })
+        } else {
+            Verdict::Full
+        }
+    }
+}
+
+/// What a detection is, judged on its own call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    /// A damaged propeller keeping this fraction of its thrust: DEGRADED.
+    Damaged(f64),
+    /// Likely damaged, but the load is too small for one sample: DEGRADED while the next samples
+    /// settle it (at most `max_pending_s`).
+    Pending(Pending),
+    /// The full loss it was detected as: the birotor emergency.
+    Full,
+}
+
+/// The ESC samples of a pending judgement taken after its detection: their sums of the load
+/// current above no-load and of the expected load.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pending {
+    detected_us: u64,
+    /// The newest sample counted (the detection's time to start with).
+    last_us: u64,
+    /// The fraction the detection's sample read: the mixer's k̂ until the samples say more.
+    k0: f64,
+    n: u32,
+    current_a: f64,
+    load_a: f64,
+}
+
+/// A pending judgement after a sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Settled {
+    Damaged(f64),
+    Open,
+    Full,
+}
+
+impl Pending {
+    /// The mean fraction of thrust left so far (the detection's sample's before any other).
+    pub fn k(&self) -> f64 {
+        if self.n == 0 {
+            self.k0
+        } else {
+            self.current_a / self.load_a
+        }
+    }
+
+    /// An ESC sample of the motor: each one taken after the detection counts once (one at or
+    /// before it, or one already counted, changes nothing).
+    pub fn on_esc(&mut self, cfg: &PartialConfig, v: &Vehicle, e: &EscEvidence) -> Settled {
+        if e.time_us <= self.last_us {
+            return self.timed_out(cfg, e.time_us);
+        }
+        if !(e.load_fraction.is_finite() && e.load_a.is_finite() && e.load_a > 0.0) {
+            return self.timed_out(cfg, e.time_us);
+        }
+        if e.speed_ratio < cfg.min_speed_ratio {
+            return Settled::Full;
+        }
+        self.last_us = e.time_us;
+        self.n += 1;
+        self.current_a += e.load_fraction * e.load_a;
+        self.load_a += e.load_a;
+        // The mean's σ is the sample's over √n; in sums, the sum's is √n times the sample's.
+        let sigma = cfg.current_noise_a * f64::from(self.n).sqrt();
+        let floor = cfg.floor(v);
+        let k = self.k();
+        if self.current_a - floor * self.load_a < -cfg.reject_sigmas * sigma
+            || k >= cfg.max_load_fraction
+        {
+            Settled::Full
+        } else if self.current_a >= cfg.noise_sigmas * sigma && k >= floor {
+            Settled::Damaged(k)
+        } else {
+            self.timed_out(cfg, e.time_us)
+        }
+    }
+
+    /// Open until `max_pending_s` after the detection, a full loss from then.
+    pub fn timed_out(&self, cfg: &PartialConfig, time_us: u64) -> Settled {
+        let waited = time_us.saturating_sub(self.detected_us) as f64 * 1e-6;
+        if waited >= cfg.max_pending_s {
+            Settled::Full
+        } else {
+            Settled::Open
+        }
     }
 }
 
@@ -266,6 +402,82 @@ mod tests {
         assert_eq!(c.judge(&v, Some(&ev(1.0, 0.1)), t), None);
         assert_eq!(c.judge(&v, None, t), None);
         assert_eq!(c.judge(&v, Some(&ev(1.0, 0.4)), t + 1_000_000), None);
+    }
+
+    fn at(time_us: u64, load_fraction: f64, load_a: f64) -> EscEvidence {
+        EscEvidence {
+            time_us,
+            speed_ratio: 1.0,
+            load_fraction,
+            load_a,
+        }
+    }
+
+    #[test]
+    fn a_small_load_is_judged_on_the_next_samples() {
+        let (c, v) = (cfg(), vehicle());
+        // 2.2 A of load (a descent's rotor): the floor's share is 0.53 A, 2.6 σ of the 0.2 A
+        // noise; below the 5 σ gate, above the pending one.
+        let l = 2.2;
+        let t0 = 1_000_000;
+        let first = at(t0 - 3_000, 0.4, l);
+        assert_eq!(c.judge(&v, Some(&first), t0), None);
+        let Verdict::Pending(p) = c.verdict(&v, Some(&first), t0) else {
+            panic!("pending");
+        };
+        assert!((p.k() - 0.4).abs() < 1e-12);
+        // Only the samples after the detection count: the one it was opened on may predate the
+        // failure. A damaged propeller keeping 40 %: 0.88 A, 4.4 σ, then the two samples' sum
+        // 8.8 σ against 5 × √2 = 7.1 σ. Each sample counts once (twice would be 8.8 σ at once).
+        let mut d = p;
+        let s1 = at(t0 + 7_000, 0.4, l);
+        assert_eq!(d.on_esc(&c, &v, &s1), Settled::Open);
+        assert_eq!(d.on_esc(&c, &v, &s1), Settled::Open);
+        assert_eq!(d.on_esc(&c, &v, &first), Settled::Open);
+        assert_eq!(
+            d.on_esc(&c, &v, &at(t0 + 17_000, 0.4, l)),
+            Settled::Damaged(0.4)
+        );
+        // A lost propeller: no-load, 2.6 σ below the floor's 0.53 A, past the 1.5 σ to reject.
+        let mut lost = p;
+        assert_eq!(lost.on_esc(&c, &v, &at(t0 + 7_000, 0.0, l)), Settled::Full);
+        // The detection's sample a healthy rotor's, read low on noise (0.68), then the lost
+        // propeller's noise (0.2: 0.44 A) and no-load: never damaged (with the detection's
+        // sample counted, 1.5 + 0.44 A would have been 6.9 σ of two samples' 1.4 σ: 43 %, the
+        // X450's campaign.toml seed 424242 run 2510, flown DEGRADED into a 111° tilt).
+        let Verdict::Pending(mut healthy) = c.verdict(&v, Some(&at(t0 - 3_000, 0.68, l)), t0)
+        else {
+            panic!("pending");
+        };
+        assert_eq!(
+            healthy.on_esc(&c, &v, &at(t0 + 7_000, 0.2, l)),
+            Settled::Open
+        );
+        assert_eq!(
+            healthy.on_esc(&c, &v, &at(t0 + 17_000, 0.0, l)),
+            Settled::Full
+        );
+        // A spun-down motor is a full loss.
+        let mut off = p;
+        let mut slow = at(t0 + 7_000, 0.3, l);
+        slow.speed_ratio = 0.5;
+        assert_eq!(off.on_esc(&c, &v, &slow), Settled::Full);
+        // Undecided (in between): open until max_pending_s after the detection, then full.
+        let mut open = p;
+        assert_eq!(open.on_esc(&c, &v, &at(t0 + 7_000, 0.2, l)), Settled::Open);
+        let end = t0 + (c.max_pending_s * 1e6) as u64;
+        assert_eq!(open.timed_out(&c, end - 1), Settled::Open);
+        assert_eq!(open.timed_out(&c, end), Settled::Full);
+        // Where even the floor's share is below 2.5 σ (1 A) the next samples could not settle it
+        // in time: the full loss at once. No telemetry or a healthy-looking sample: full.
+        assert_eq!(c.verdict(&v, Some(&at(t0, 0.5, 1.0)), t0), Verdict::Full);
+        assert_eq!(c.verdict(&v, None, t0), Verdict::Full);
+        assert_eq!(c.verdict(&v, Some(&at(t0, 0.95, l)), t0), Verdict::Full);
+        // A large load is judged at once, as before.
+        assert_eq!(
+            c.verdict(&v, Some(&at(t0, 0.4, 6.0)), t0),
+            Verdict::Damaged(0.4)
+        );
     }
 
     #[test]

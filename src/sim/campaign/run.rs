@@ -96,10 +96,14 @@ pub struct RunResult {
     /// The detection was judged a damaged propeller: DEGRADED, a quadrotor (issue 10).
     #[serde(default)]
     pub degraded: bool,
-    /// Why DEGRADED escalated to the birotor emergency ("effectiveness", "tilt", "failure");
-    /// "" if it did not (or never was DEGRADED).
+    /// Why DEGRADED escalated to the birotor emergency ("effectiveness", "tilt", "failure",
+    /// "evidence"); "" if it did not (or never was DEGRADED).
     #[serde(default)]
     pub escalation: String,
+    /// Vehicle time from the failure to the birotor emergency (the detection's own time unless
+    /// DEGRADED came first); None if it never came.
+    #[serde(default)]
+    pub emergency_latency_ms: Option<f64>,
 }
 
 /// The simulated ESC telemetry of a spec (exact at the control rate on the ideal plant).
@@ -165,6 +169,8 @@ struct Log {
     handover: Option<(f64, u64)>,
     degraded: bool,
     escalation: String,
+    /// When the birotor emergency started (as `detection_us`).
+    emergency_us: Option<u64>,
 }
 
 impl Log {
@@ -182,6 +188,7 @@ impl Log {
             handover: None,
             degraded: false,
             escalation: String::new(),
+            emergency_us: None,
         }
     }
 
@@ -196,8 +203,11 @@ impl Log {
                     let right =
                         self.failed == Some(detection.motor) && detection.time_us >= self.fail_us;
                     if right {
-                        self.detection_us
-                            .get_or_insert(detection.time_us.max(known_us));
+                        let at = detection.time_us.max(known_us);
+                        self.detection_us.get_or_insert(at);
+                        if matches!(e, Event::Failure { off: Some(_), .. }) {
+                            self.emergency_us.get_or_insert(at);
+                        }
                     } else {
                         self.false_alarm = true;
                     }
@@ -482,5 +492,8 @@ pub fn fly_traced(
         },
         degraded: log.degraded,
         escalation: log.escalation,
+        emergency_latency_ms: log
+            .emergency_us
+            .map(|d| d.saturating_sub(fail_us) as f64 / 1000.0),
     }
 }

@@ -121,6 +121,7 @@ fn example_result() -> RunResult {
     r.touchdown_speed_m_s = x;
     r.handover_tilt_deg = x;
     r.handover_s = x;
+    r.emergency_latency_ms = x;
     r
 }
 
@@ -153,6 +154,7 @@ fn none_result() -> RunResult {
         handover_s: None,
         degraded: false,
         escalation: String::new(),
+        emergency_latency_ms: None,
     }
 }
 
