@@ -788,31 +788,29 @@ impl Supervisor {
                     Verdict::Pending(p) => (p.k(), Judgement::Pending(p)),
                     Verdict::Full => return self.birotor(d, ev),
                 };
-                {
-                    let estimate = Effectiveness::new(
-                        self.partial.as_ref().expect("judged"),
-                        &self.vehicle,
-                        k0,
-                        d.time_us,
-                    );
-                    let mut e = [1.0; 4];
-                    e[idx] = k0;
-                    self.quad.set_effectiveness(e);
-                    // Land as a quadrotor where it is: the operator's landing (issue 9's).
-                    self.quad_landing = Some(QuadLanding::default());
-                    ev.push(Event::Degraded {
-                        detection: d,
-                        effectiveness: k0,
-                    });
-                    let g = Degraded {
-                        motor: d.motor,
-                        estimate,
-                        fed: None,
-                        stopped: false,
-                        judgement,
-                    };
-                    self.enter(Phase::Degraded(g), ev);
-                }
+                let estimate = Effectiveness::new(
+                    self.partial.as_ref().expect("judged"),
+                    &self.vehicle,
+                    k0,
+                    d.time_us,
+                );
+                let mut e = [1.0; 4];
+                e[idx] = k0;
+                self.quad.set_effectiveness(e);
+                // Land as a quadrotor where it is: the operator's landing (issue 9's).
+                self.quad_landing = Some(QuadLanding::default());
+                ev.push(Event::Degraded {
+                    detection: d,
+                    effectiveness: k0,
+                });
+                let g = Degraded {
+                    motor: d.motor,
+                    estimate,
+                    fed: None,
+                    stopped: false,
+                    judgement,
+                };
+                self.enter(Phase::Degraded(g), ev);
             }
             Phase::Degraded(g) => {
                 // Another motor lost in full: the birotor emergency without it (its opposite
