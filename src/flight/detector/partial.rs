@@ -132,12 +132,17 @@ impl PartialConfig {
     /// A full-loss cue named a motor at `time_us`: is it a damaged propeller the quadrotor can
     /// fly on? The fraction of thrust left if so (the load fraction), None for a full loss.
     pub fn judge(&self, v: &Vehicle, ev: Option<&EscEvidence>, time_us: u64) -> Option<f64> {
-        let e = ev?;
+        self.in_band(v, ev?, time_us, self.noise_sigmas)
+    }
+
+    /// The sample's fraction if it is fresh, from a turning motor, within the band, and the
+    /// floor's share of its load at least `sigmas` of the current noise.
+    fn in_band(&self, v: &Vehicle, e: &EscEvidence, time_us: u64, sigmas: f64) -> Option<f64> {
         let age_s = time_us.saturating_sub(e.time_us) as f64 * 1e-6;
         let fresh = age_s <= self.max_sample_age_s;
         let turning = e.speed_ratio >= self.min_speed_ratio;
         let floor = self.floor(v);
-        let judged = floor * e.load_a >= self.noise_sigmas * self.current_noise_a;
+        let judged = floor * e.load_a >= sigmas * self.current_noise_a;
         let k = e.load_fraction;
         let damaged = k < self.max_load_fraction && k >= floor;
         (fresh && turning && judged && damaged && k.is_finite()).then_some(k)
@@ -151,28 +156,22 @@ impl PartialConfig {
     /// `pending_sigmas` above no-load; a lost propeller's first sample after the detection, at
     /// no-load, is then that far below the floor.
     pub fn verdict(&self, v: &Vehicle, ev: Option<&EscEvidence>, time_us: u64) -> Verdict {
-        if let Some(k) = self.judge(v, ev, time_us) {
-            return Verdict::Damaged(k);
-        }
         let Some(e) = ev else {
             return Verdict::Full;
         };
-        let fresh = time_us.saturating_sub(e.time_us) as f64 * 1e-6 <= self.max_sample_age_s;
-        let turning = e.speed_ratio >= self.min_speed_ratio;
-        let k = e.load_fraction;
-        let in_band = k >= self.floor(v) && k < self.max_load_fraction;
-        let above = self.floor(v) * e.load_a >= self.pending_sigmas * self.current_noise_a;
-        if fresh && turning && in_band && above && k.is_finite() && e.load_a.is_finite() {
-            Verdict::Pending(Pending {
+        if let Some(k) = self.in_band(v, e, time_us, self.noise_sigmas) {
+            return Verdict::Damaged(k);
+        }
+        match self.in_band(v, e, time_us, self.pending_sigmas) {
+            Some(k) => Verdict::Pending(Pending {
                 detected_us: time_us,
                 last_us: time_us,
                 k0: k,
                 n: 0,
                 current_a: 0.0,
                 load_a: 0.0,
-            })
-        } else {
-            Verdict::Full
+            }),
+            None => Verdict::Full,
         }
     }
 }
