@@ -226,9 +226,17 @@ pub enum Event {
         handover: Option<LawKind>,
     },
     /// A detection judged a damaged propeller the quadrotor can fly on (DEGRADED): the fraction
-    /// of thrust it keeps, as first estimated.
+    /// of thrust it keeps, as first estimated. `pending`: the one sample could not tell, the next
+    /// ones judge (`Confirmed`, or `Escalated` with "evidence"); the quadrotor flies on meanwhile.
     Degraded {
         detection: Detection,
+        effectiveness: f64,
+        pending: bool,
+    },
+    /// A pending judgement settled: the propeller is damaged, keeping this fraction; the quadrotor
+    /// stops and lands.
+    Confirmed {
+        motor: Motor,
         effectiveness: f64,
     },
     /// DEGRADED gave up on the damaged rotor: the birotor emergency follows (its `Failure`).
@@ -390,7 +398,7 @@ struct Degraded {
     estimate: Effectiveness,
     /// The last motion residual fed to the estimate (not fed twice).
     fed: Option<Vector3<f64>>,
-    /// The quadrotor has been told to stop where it is (the first DEGRADED step).
+    /// The quadrotor has been told to stop where it is (the first step once the damage is settled).
     stopped: bool,
     /// Whether the ESC samples have settled that the propeller is damaged, not lost.
     judgement: Judgement,
@@ -399,7 +407,8 @@ struct Degraded {
 #[derive(Debug, Clone, Copy)]
 enum Judgement {
     Confirmed,
-    /// Flown as DEGRADED while the next samples settle it (`[partial]`'s `max_pending_s`).
+    /// Flown on as it was (k̂ in the mixer, no stop yet) while the next samples settle it
+    /// (`[partial]`'s `max_pending_s` and `max_pending_total_s`).
     Pending(Pending),
 }
 
@@ -414,8 +423,9 @@ impl Degraded {
             Settled::Open => p.timed_out(cfg, time_us),
             s => s,
         };
-        if let Settled::Damaged(_) = s {
+        if let Settled::Damaged(k) = s {
             self.judgement = Judgement::Confirmed;
+            self.estimate.restart(k, time_us);
         }
         s
     }
@@ -690,6 +700,12 @@ impl Supervisor {
                 }
             }
             settled = g.settle(settled, self.partial.as_ref(), s.time_us);
+            if let Settled::Damaged(k) = settled {
+                ev.push(Event::Confirmed {
+                    motor: g.motor,
+                    effectiveness: k,
+                });
+            }
         }
         if settled == Settled::Full {
             self.escalate(Escalation::Evidence, s.time_us, &mut ev);
@@ -797,11 +813,10 @@ impl Supervisor {
                 let mut e = [1.0; 4];
                 e[idx] = k0;
                 self.quad.set_effectiveness(e);
-                // Land as a quadrotor where it is: the operator's landing (issue 9's).
-                self.quad_landing = Some(QuadLanding::default());
                 ev.push(Event::Degraded {
                     detection: d,
                     effectiveness: k0,
+                    pending: matches!(judgement, Judgement::Pending(_)),
                 });
                 let g = Degraded {
                     motor: d.motor,
@@ -896,7 +911,21 @@ impl Supervisor {
             &self.vehicle,
             self.detector.evidence(d.motor.index()),
             d.time_us,
+            self.lost_fraction(d.motor, p),
         )
+    }
+
+    /// The newest motion residual along `motor`'s full-loss signature over that signature: the
+    /// fraction of its thrust the body's motion says is gone (1: a full loss). None without a
+    /// residual, or where the signature is too small to tell.
+    fn lost_fraction(&self, motor: Motor, p: &PartialConfig) -> Option<f64> {
+        let c = self.detector.motion_cue()?;
+        let r = c.last_residual()?;
+        let i = motor.index();
+        let col = c.columns()[i];
+        let n = col.norm();
+        let sig = r.signature[i];
+        (n > 0.0 && sig >= p.min_signature_rad_s2).then(|| -r.residual.dot(&col) / n / sig)
     }
 
     /// One DEGRADED step's judgement before the flight: feed the motion residual to k̂, and
@@ -1048,9 +1077,15 @@ impl Supervisor {
                 }
             }
             Phase::Degraded(mut g) => {
-                if !g.stopped {
+                // Once the damage is settled: stop where it is and land as a quadrotor (the
+                // operator's landing, issue 9's). Not while a judgement is open: the stop's
+                // braking commands the rotor on one side slow (a descent's damaged rotor at 0
+                // for 130 ms, campaign-partial.toml seed 5 run 340), and a rotor at no load
+                // cannot be judged.
+                if !g.stopped && matches!(g.judgement, Judgement::Confirmed) {
                     g.stopped = true;
                     self.quad.stop(state);
+                    self.quad_landing = Some(QuadLanding::default());
                 }
                 self.phase = Phase::Degraded(g);
                 if self.quad_landing_step(time_us, state, measured, ev) {

@@ -1382,18 +1382,37 @@ impl Node {
                 Event::Degraded {
                     detection,
                     effectiveness,
+                    pending,
                 } => {
                     let n = self.channels.number(detection.motor);
                     // Within STATUSTEXT's 50 characters.
+                    let s = if pending {
+                        format!("motor {n} failing: judging the damage")
+                    } else {
+                        format!(
+                            "motor {n} damaged, {:.0}% thrust: quad landing",
+                            effectiveness * 100.0
+                        )
+                    };
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
+                    let by = format!("motor {n} detected by {}", detection.cause.name());
+                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
+                    if !pending {
+                        out.push(g, named_float(t, "k_hat", effectiveness));
+                    }
+                    self.first_detection(detection, out);
+                }
+                Event::Confirmed {
+                    motor,
+                    effectiveness,
+                } => {
+                    let n = self.channels.number(motor);
                     let s = format!(
                         "motor {n} damaged, {:.0}% thrust: quad landing",
                         effectiveness * 100.0
                     );
                     out.push(g, text(MavSeverity::MAV_SEVERITY_CRITICAL, &s));
-                    let by = format!("motor {n} detected by {}", detection.cause.name());
-                    out.push(g, text(MavSeverity::MAV_SEVERITY_INFO, &by));
                     out.push(g, named_float(t, "k_hat", effectiveness));
-                    self.first_detection(detection, out);
                 }
                 Event::Escalated {
                     motor,

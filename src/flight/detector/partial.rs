@@ -3,17 +3,17 @@
 //! Two parts, both pure:
 //!
 //! - **The judgement at a detection** ([`PartialConfig::verdict`]): when a full-loss cue (motion
-//!   or ESC) names a motor, the newest ESC sample says at once whether the loss is partial: the
-//!   motor still turns at its expected speed (not a stopped motor: an "off" one spins down, its
-//!   speed falls) and draws clearly less than its healthy load current but clearly more than its
-//!   no-load current (not a lost propeller). Only then, and only when the fraction left is within
-//!   the band this vehicle can fly a quadrotor on, is the verdict "damaged"; anything else (no
-//!   telemetry, a sample from before the failure, a spun-down motor, a no-load current) is the
-//!   full loss it was detected as, decided on the same call. One exception ([`Pending`]): where
-//!   the rotor's load is too small for one sample to tell the damage from a lost propeller's
-//!   noise, a sample in the band opens a judgement that the samples after the detection settle
-//!   within `max_pending_s`, flown as DEGRADED meanwhile. A lost propeller waits there only when
-//!   its noise read as damage (0.6 % of those at such loads), and for one sample as a rule.
+//!   or ESC) names a motor, its newest ESC sample is judged: the motor still turns at its
+//!   expected speed (not a stopped motor: an "off" one spins down, its speed falls) and draws
+//!   clearly less than its healthy load current but clearly more than its no-load current (not a
+//!   lost propeller). Only then, and only when the fraction left is within the band this vehicle
+//!   can fly a quadrotor on, is the verdict "damaged". Where the sample settles the opposite (no
+//!   telemetry, a spun-down motor, a no-load current at a load that tells) it is the full loss it
+//!   was detected as, on the same call. Where it settles neither ([`Pending`]: a load too small
+//!   for one sample to tell the damage from a lost propeller's noise, or a healthy-looking sample
+//!   from before the failure the motion cue saw first) the samples taken after the detection
+//!   judge, within `max_pending_s` of samples that can tell and `max_pending_total_s` in all,
+//!   flown as DEGRADED meanwhile. A lost propeller waits there for one sample as a rule.
 //! - **The effectiveness estimate** ([`Effectiveness`]) while DEGRADED: k̂ by exponentially
 //!   weighted least squares on the fraction of thrust left, from two measurements of it: the ESC
 //!   current's load fraction (the plant's current falls toward no-load with k), and the motion
@@ -51,8 +51,15 @@ pub struct PartialConfig {
     /// above no-load, their mean fraction in the band) or reject (their mean fraction this many
     /// σ of the mean below the floor, a spun-down motor, or no decision within...
     pub reject_sigmas: f64,
-    /// ...this long after the detection: a full loss then) (s).
+    /// ...this long on samples that can tell (the floor's share of their load `pending_sigmas`
+    /// above no-load; the others neither count nor run this clock): a full loss then) (s)...
     pub max_pending_s: f64,
+    /// ...and a full loss this long after the detection in any case (s).
+    pub max_pending_total_s: f64,
+    /// A healthy-looking sample at the detection waits for the next one (it predates the failure
+    /// the motion cue saw first) unless the motion residual along the motor's signature is
+    /// already at least this fraction of a full loss's: then the full loss at once.
+    pub full_loss_residual: f64,
     /// The ESC evidence in the damaged band this long, with no full-loss cue: a detection of its
     /// own (`Cause::Damaged`), the slower path (s).
     pub cue_persistence_s: f64,
@@ -87,7 +94,15 @@ impl Validate for PartialConfig {
         positive("pending_sigmas", self.pending_sigmas)?;
         positive("reject_sigmas", self.reject_sigmas)?;
         crate::config::positive_duration("max_pending_s", self.max_pending_s)?;
+        crate::config::positive_duration("max_pending_total_s", self.max_pending_total_s)?;
+        if self.max_pending_total_s < self.max_pending_s {
+            return Err(KeyError::new(
+                "max_pending_total_s",
+                "must be at least max_pending_s",
+            ));
+        }
         positive("flyable_margin", self.flyable_margin)?;
+        positive("full_loss_residual", self.full_loss_residual)?;
         if self.flyable_margin < 1.0 {
             return Err(KeyError::new("flyable_margin", "must be at least 1"));
         }
@@ -148,30 +163,72 @@ impl PartialConfig {
         (fresh && turning && judged && damaged && k.is_finite()).then_some(k)
     }
 
-    /// The judgement at a detection: [`judge`](Self::judge)'s verdict, or, where the load is too
-    /// small for one sample to tell a damaged propeller from a lost one's noise, a pending
-    /// judgement that the samples taken after the detection settle (this one may predate the
-    /// failure: a healthy rotor at a small load reads in the band on noise and the torque
-    /// mismatch). Pending only when this sample is in the band and the floor's share
-    /// `pending_sigmas` above no-load; a lost propeller's first sample after the detection, at
-    /// no-load, is then that far below the floor.
-    pub fn verdict(&self, v: &Vehicle, ev: Option<&EscEvidence>, time_us: u64) -> Verdict {
+    /// The judgement at a detection: [`judge`](Self::judge)'s verdict, or, where this one sample
+    /// cannot tell, a pending judgement that the samples taken after the detection settle. One
+    /// cannot tell where the load is too small for the current to tell a damaged propeller from a
+    /// lost one's noise (a sample in the band, or below the floor by less than `reject_sigmas`),
+    /// and where the sample reads healthy: it predates the failure that the motion cue saw (the
+    /// cue is faster than the 100 Hz telemetry), or the cue named a healthy motor, whose next
+    /// sample reads healthy again and is the full loss. Pending only where the floor's share of
+    /// the load is `pending_sigmas` above no-load: a lost propeller's first sample after the
+    /// detection, at no-load, is then that far below the floor.
+    /// `motion`: the newest motion residual along the motor's signature over the signature (the
+    /// fraction of thrust lost, 1 for a full loss), if there is one.
+    pub fn verdict(
+        &self,
+        v: &Vehicle,
+        ev: Option<&EscEvidence>,
+        time_us: u64,
+        motion: Option<f64>,
+    ) -> Verdict {
         let Some(e) = ev else {
             return Verdict::Full;
         };
         if let Some(k) = self.in_band(v, e, time_us, self.noise_sigmas) {
             return Verdict::Damaged(k);
         }
-        match self.in_band(v, e, time_us, self.pending_sigmas) {
-            Some(k) => Verdict::Pending(Pending {
+        match self.undecided(v, e, time_us, motion) {
+            Some(k0) => Verdict::Pending(Pending {
                 detected_us: time_us,
                 last_us: time_us,
-                k0: k,
+                judged_us: 0,
+                k0,
                 n: 0,
                 current_a: 0.0,
                 load_a: 0.0,
             }),
             None => Verdict::Full,
+        }
+    }
+
+    /// The fraction to fly on while the next samples settle a judgement this sample leaves open:
+    /// its own in the band, the floor below it, and a healthy-looking sample's 1 (the motor as it
+    /// was flown before the detection). None where the sample settles it: a full loss.
+    fn undecided(
+        &self,
+        v: &Vehicle,
+        e: &EscEvidence,
+        time_us: u64,
+        motion: Option<f64>,
+    ) -> Option<f64> {
+        let age_s = time_us.saturating_sub(e.time_us) as f64 * 1e-6;
+        let fresh = age_s <= self.max_sample_age_s;
+        let turning = e.speed_ratio >= self.min_speed_ratio;
+        let floor = self.floor(v);
+        let judged = floor * e.load_a >= self.pending_sigmas * self.current_noise_a;
+        let k = e.load_fraction;
+        if !(fresh && turning && judged && k.is_finite()) {
+            return None;
+        }
+        if k >= self.max_load_fraction {
+            let full = motion.is_some_and(|m| m >= self.full_loss_residual);
+            (!full).then_some(1.0)
+        } else if k >= floor {
+            Some(k)
+        } else if (k - floor) * e.load_a >= -self.reject_sigmas * self.current_noise_a {
+            Some(floor)
+        } else {
+            None
         }
     }
 }
@@ -181,8 +238,8 @@ impl PartialConfig {
 pub enum Verdict {
     /// A damaged propeller keeping this fraction of its thrust: DEGRADED.
     Damaged(f64),
-    /// Likely damaged, but the load is too small for one sample: DEGRADED while the next samples
-    /// settle it (at most `max_pending_s`).
+    /// Undecided by the one sample (a small load, or a sample from before the failure): DEGRADED
+    /// while the next samples settle it (at most `max_pending_total_s`).
     Pending(Pending),
     /// The full loss it was detected as: the birotor emergency.
     Full,
@@ -193,8 +250,10 @@ pub enum Verdict {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pending {
     detected_us: u64,
-    /// The newest sample counted (the detection's time to start with).
+    /// The newest sample seen (the detection's time to start with).
     last_us: u64,
+    /// The time covered by samples that can tell (µs).
+    judged_us: u64,
     /// The fraction the detection's sample read: the mixer's k̂ until the samples say more.
     k0: f64,
     n: u32,
@@ -221,7 +280,9 @@ impl Pending {
     }
 
     /// An ESC sample of the motor: each one taken after the detection counts once (one at or
-    /// before it, or one already counted, changes nothing).
+    /// before it, or one already seen, changes nothing). One whose load is too small to tell (the
+    /// floor's share below `pending_sigmas`: a rotor the quadrotor has commanded slow, braking a
+    /// descent) is left out of the sums, which it would only dilute, and out of the clock.
     pub fn on_esc(&mut self, cfg: &PartialConfig, v: &Vehicle, e: &EscEvidence) -> Settled {
         if e.time_us <= self.last_us {
             return self.timed_out(cfg, e.time_us);
@@ -232,13 +293,18 @@ impl Pending {
         if e.speed_ratio < cfg.min_speed_ratio {
             return Settled::Full;
         }
+        let dt = e.time_us - self.last_us;
         self.last_us = e.time_us;
+        let floor = cfg.floor(v);
+        if floor * e.load_a < cfg.pending_sigmas * cfg.current_noise_a {
+            return self.timed_out(cfg, e.time_us);
+        }
+        self.judged_us += dt;
         self.n += 1;
         self.current_a += e.load_fraction * e.load_a;
         self.load_a += e.load_a;
         // The mean's σ is the sample's over √n; in sums, the sum's is √n times the sample's.
         let sigma = cfg.current_noise_a * f64::from(self.n).sqrt();
-        let floor = cfg.floor(v);
         let k = self.k();
         if self.current_a - floor * self.load_a < -cfg.reject_sigmas * sigma
             || k >= cfg.max_load_fraction
@@ -251,10 +317,12 @@ impl Pending {
         }
     }
 
-    /// Open until `max_pending_s` after the detection, a full loss from then.
+    /// Open until `max_pending_s` of samples that can tell, or `max_pending_total_s` after the
+    /// detection; a full loss from then.
     pub fn timed_out(&self, cfg: &PartialConfig, time_us: u64) -> Settled {
         let waited = time_us.saturating_sub(self.detected_us) as f64 * 1e-6;
-        if waited >= cfg.max_pending_s {
+        let judged = self.judged_us as f64 * 1e-6;
+        if judged >= cfg.max_pending_s || waited >= cfg.max_pending_total_s {
             Settled::Full
         } else {
             Settled::Open
@@ -287,6 +355,16 @@ impl Effectiveness {
             last_us: time_us,
             below_since_us: None,
         }
+    }
+
+    /// Start again from `k` at `time_us` (a pending judgement's confirmed fraction: the samples
+    /// after the detection, not the one it was opened on, which may predate the failure).
+    pub fn restart(&mut self, k: f64, time_us: u64) {
+        let w = 1.0 / (self.cfg.current_sigma * self.cfg.current_sigma);
+        self.sxx = w;
+        self.sxy = w * (1.0 - k);
+        self.last_us = time_us;
+        self.below_since_us = None;
     }
 
     /// The estimated fraction of thrust left, in [0, 1].
@@ -421,7 +499,7 @@ mod tests {
         let t0 = 1_000_000;
         let first = at(t0 - 3_000, 0.4, l);
         assert_eq!(c.judge(&v, Some(&first), t0), None);
-        let Verdict::Pending(p) = c.verdict(&v, Some(&first), t0) else {
+        let Verdict::Pending(p) = c.verdict(&v, Some(&first), t0, None) else {
             panic!("pending");
         };
         assert!((p.k() - 0.4).abs() < 1e-12);
@@ -444,7 +522,7 @@ mod tests {
         // propeller's noise (0.2: 0.44 A) and no-load: never damaged (with the detection's
         // sample counted, 1.5 + 0.44 A would have been 6.9 σ of two samples' 1.4 σ: 43 %, the
         // X450's campaign.toml seed 424242 run 2510, flown DEGRADED into a 111° tilt).
-        let Verdict::Pending(mut healthy) = c.verdict(&v, Some(&at(t0 - 3_000, 0.68, l)), t0)
+        let Verdict::Pending(mut healthy) = c.verdict(&v, Some(&at(t0 - 3_000, 0.68, l)), t0, None)
         else {
             panic!("pending");
         };
@@ -461,20 +539,83 @@ mod tests {
         let mut slow = at(t0 + 7_000, 0.3, l);
         slow.speed_ratio = 0.5;
         assert_eq!(off.on_esc(&c, &v, &slow), Settled::Full);
-        // Undecided (in between): open until max_pending_s after the detection, then full.
+        // Undecided (in between, 0.2): open until max_pending_s of such samples, then full.
         let mut open = p;
-        assert_eq!(open.on_esc(&c, &v, &at(t0 + 7_000, 0.2, l)), Settled::Open);
-        let end = t0 + (c.max_pending_s * 1e6) as u64;
-        assert_eq!(open.timed_out(&c, end - 1), Settled::Open);
-        assert_eq!(open.timed_out(&c, end), Settled::Full);
-        // Where even the floor's share is below 2.5 σ (1 A) the next samples could not settle it
-        // in time: the full loss at once. No telemetry or a healthy-looking sample: full.
-        assert_eq!(c.verdict(&v, Some(&at(t0, 0.5, 1.0)), t0), Verdict::Full);
-        assert_eq!(c.verdict(&v, None, t0), Verdict::Full);
-        assert_eq!(c.verdict(&v, Some(&at(t0, 0.95, l)), t0), Verdict::Full);
+        let judged = (c.max_pending_s * 1e6) as u64;
+        let mut t = t0 + 7_000;
+        while t - t0 < judged {
+            assert_eq!(open.on_esc(&c, &v, &at(t, 0.2, l)), Settled::Open, "{t}");
+            t += 10_000;
+        }
+        assert_eq!(open.on_esc(&c, &v, &at(t, 0.2, l)), Settled::Full);
+        // A rotor commanded slow (0.3 A of load) tells nothing: its samples neither count nor
+        // run that clock, until max_pending_total_s after the detection.
+        let mut slow = p;
+        let total = t0 + (c.max_pending_total_s * 1e6) as u64;
+        let mut t = t0 + 7_000;
+        while t < total {
+            assert_eq!(slow.on_esc(&c, &v, &at(t, 0.0, 0.3)), Settled::Open, "{t}");
+            t += 10_000;
+        }
+        assert_eq!(slow.timed_out(&c, total - 1), Settled::Open);
+        assert_eq!(slow.timed_out(&c, total), Settled::Full);
+        // ...and the damage is judged once the load is back.
+        let mut back = p;
+        assert_eq!(
+            back.on_esc(&c, &v, &at(t0 + 7_000, 0.0, 0.3)),
+            Settled::Open
+        );
+        assert!(matches!(
+            back.on_esc(&c, &v, &at(t0 + 17_000, 0.4, 6.0)),
+            Settled::Damaged(_)
+        ));
+        // Where even the floor's share is below the pending gate the next samples could not
+        // settle it in time: the full loss at once. No telemetry: full.
+        let tiny = c.pending_sigmas * c.current_noise_a / c.floor(&v) * 0.9;
+        assert_eq!(
+            c.verdict(&v, Some(&at(t0, 0.5, tiny)), t0, None),
+            Verdict::Full
+        );
+        assert_eq!(c.verdict(&v, None, t0, None), Verdict::Full);
+        // A healthy-looking sample predates the failure the motion cue saw: flown as it was (1)
+        // until the next one. A lost propeller's is at no-load, a healthy motor's (a wrong
+        // isolation) healthy again: both the full loss; a damaged one's is judged as above.
+        let Verdict::Pending(h) = c.verdict(&v, Some(&at(t0 - 8_000, 0.95, l)), t0, None) else {
+            panic!("pending");
+        };
+        assert_eq!(h.k(), 1.0);
+        // Unless the body's motion already shows a full loss (its residual the whole signature);
+        // a partial's, 1 - k of it, waits.
+        let early = at(t0 - 8_000, 0.95, l);
+        assert_eq!(c.verdict(&v, Some(&early), t0, Some(1.0)), Verdict::Full);
+        assert!(matches!(
+            c.verdict(&v, Some(&early), t0, Some(0.6)),
+            Verdict::Pending(_)
+        ));
+        let (mut lost, mut healthy, mut d) = (h, h, h);
+        assert_eq!(lost.on_esc(&c, &v, &at(t0 + 2_000, 0.0, l)), Settled::Full);
+        assert_eq!(
+            healthy.on_esc(&c, &v, &at(t0 + 2_000, 0.97, l)),
+            Settled::Full
+        );
+        let Settled::Damaged(k) = d.on_esc(&c, &v, &at(t0 + 2_000, 0.4, 6.0)) else {
+            panic!("damaged");
+        };
+        assert!((k - 0.4).abs() < 1e-12, "{k}");
+        // Below the floor within the noise (0.1 of 2.2 A is 1.4 σ under the floor's 0.53 A):
+        // flown on the floor until the next samples; 2 σ under it is the full loss at once.
+        let Verdict::Pending(b) = c.verdict(&v, Some(&at(t0, 0.11, l)), t0, None) else {
+            panic!("pending");
+        };
+        assert_eq!(b.k(), c.floor(&v));
+        let two_under = c.floor(&v) - 2.0 * c.current_noise_a / l;
+        assert_eq!(
+            c.verdict(&v, Some(&at(t0, two_under, l)), t0, None),
+            Verdict::Full
+        );
         // A large load is judged at once, as before.
         assert_eq!(
-            c.verdict(&v, Some(&at(t0, 0.4, 6.0)), t0),
+            c.verdict(&v, Some(&at(t0, 0.4, 6.0)), t0, None),
             Verdict::Damaged(0.4)
         );
     }

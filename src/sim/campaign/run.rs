@@ -104,6 +104,10 @@ pub struct RunResult {
     /// DEGRADED came first); None if it never came.
     #[serde(default)]
     pub emergency_latency_ms: Option<f64>,
+    /// Vehicle time from the failure to the verdict "damaged" (the detection's own time, or a
+    /// pending judgement's confirmation); None if it never came.
+    #[serde(default)]
+    pub confirmation_latency_ms: Option<f64>,
 }
 
 /// The simulated ESC telemetry of a spec (exact at the control rate on the ideal plant).
@@ -171,6 +175,7 @@ struct Log {
     escalation: String,
     /// When the birotor emergency started (as `detection_us`).
     emergency_us: Option<u64>,
+    confirmed_us: Option<u64>,
 }
 
 impl Log {
@@ -189,6 +194,7 @@ impl Log {
             degraded: false,
             escalation: String::new(),
             emergency_us: None,
+            confirmed_us: None,
         }
     }
 
@@ -208,12 +214,18 @@ impl Log {
                         if matches!(e, Event::Failure { off: Some(_), .. }) {
                             self.emergency_us.get_or_insert(at);
                         }
+                        if matches!(e, Event::Degraded { pending: false, .. }) {
+                            self.confirmed_us.get_or_insert(at);
+                        }
                     } else {
                         self.false_alarm = true;
                     }
                 }
                 Event::Escalated { why, .. } => {
                     self.escalation = why.name().to_string();
+                }
+                Event::Confirmed { motor, .. } if self.failed == Some(*motor) => {
+                    self.confirmed_us.get_or_insert(known_us.max(t_us));
                 }
                 Event::Plan { landing } => {
                     self.plan.get_or_insert(*landing);
@@ -494,6 +506,9 @@ pub fn fly_traced(
         escalation: log.escalation,
         emergency_latency_ms: log
             .emergency_us
+            .map(|d| d.saturating_sub(fail_us) as f64 / 1000.0),
+        confirmation_latency_ms: log
+            .confirmed_us
             .map(|d| d.saturating_sub(fail_us) as f64 / 1000.0),
     }
 }

@@ -122,6 +122,7 @@ fn example_result() -> RunResult {
     r.handover_tilt_deg = x;
     r.handover_s = x;
     r.emergency_latency_ms = x;
+    r.confirmation_latency_ms = x;
     r
 }
 
@@ -155,6 +156,7 @@ fn none_result() -> RunResult {
         degraded: false,
         escalation: String::new(),
         emergency_latency_ms: None,
+        confirmation_latency_ms: None,
     }
 }
 
