@@ -919,13 +919,11 @@ impl Supervisor {
     /// fraction of its thrust the body's motion says is gone (1: a full loss). None without a
     /// residual, or where the signature is too small to tell.
     fn lost_fraction(&self, motor: Motor, p: &PartialConfig) -> Option<f64> {
-        let c = self.detector.motion_cue()?;
-        let r = c.last_residual()?;
-        let i = motor.index();
-        let col = c.columns()[i];
-        let n = col.norm();
-        let sig = r.signature[i];
-        (n > 0.0 && sig >= p.min_signature_rad_s2).then(|| -r.residual.dot(&col) / n / sig)
+        let (along, sig) = self
+            .detector
+            .motion_cue()?
+            .signature_residual(motor.index())?;
+        (sig >= p.min_signature_rad_s2).then(|| along / sig)
     }
 
     /// One DEGRADED step's judgement before the flight: feed the motion residual to k̂, and
@@ -938,13 +936,11 @@ impl Supervisor {
         let i = g.motor.index();
         if measured.is_some() {
             if let Some(c) = self.detector.motion_cue() {
-                if let Some(r) = c.last_residual() {
-                    let col = c.columns()[i];
-                    let n = col.norm();
-                    if g.fed != Some(r.residual) && n > 0.0 {
+                if let (Some(r), Some((along, sig))) = (c.last_residual(), c.signature_residual(i))
+                {
+                    if g.fed != Some(r.residual) {
                         g.fed = Some(r.residual);
-                        g.estimate
-                            .on_motion(time_us, -r.residual.dot(&col) / n, r.signature[i]);
+                        g.estimate.on_motion(time_us, along, sig);
                     }
                 }
             }

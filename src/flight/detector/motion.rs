@@ -183,6 +183,16 @@ impl MotionCue {
         self.last_residual.as_ref()
     }
 
+    /// The last interval's residual along motor index `i`'s unit full-loss signature at the
+    /// nominal timing (rad/s²; a rotor keeping k of its thrust leaves (1 − k) of the signature),
+    /// and the signature's magnitude. None before two states.
+    pub fn signature_residual(&self, i: usize) -> Option<(f64, f64)> {
+        let r = self.last_residual.as_ref()?;
+        let col = self.columns.get(i)?;
+        let n = col.norm();
+        (n > 0.0).then(|| (-r.residual.dot(col) / n, r.signature[i]))
+    }
+
     /// The motor index with the largest statistic, and that statistic.
     pub fn leader(&self) -> (usize, f64) {
         let mut best = (0, self.g[0]);
